@@ -1,0 +1,60 @@
+"""`ghost` command line: each subcommand lives in its own module and registers itself.
+
+Heavy imports (pycolmap, torch, prefect) happen inside the handlers so `ghost --help` is instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from ghost_tasks.errors import GhostError
+
+# Modules that define `register(subparsers)`; each owns its subcommands.
+SUBCOMMAND_MODULES = (
+    "ghost_tasks.cli.label",  # label, export
+    "ghost_tasks.cli.synth",  # synth
+    "ghost_tasks.cli.store",  # store info|verify|gc
+    "ghost_tasks.cli.train",  # train, predict
+    "ghost_tasks.cli.evaluate",  # eval-gt, evaluate
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ghost", description=__doc__.splitlines()[0])
+    parser.add_argument("--debug", action="store_true", help="show tracebacks and debug logs")
+    subparsers = parser.add_subparsers(dest="command", required=True)
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as error:
+            if error.name != name:
+                raise
+            continue
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.debug else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args) or 0)
+    except GhostError as error:
+        if args.debug:
+            raise
+        print(f"ghost: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ghost: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,9 @@
+"""Errors that are the user's to fix: the CLI prints them in one line, without a traceback."""
+
+
+class GhostError(Exception):
+    """A bad input or setting, reported to the user as one line."""
+
+
+class InputError(GhostError):
+    """An input (video, folder, store, file) that cannot be used, with the reason."""
