@@ -1,0 +1,148 @@
+"""Frozen configs for every labeling step, with the paper's values as defaults.
+
+Each field cites where its value comes from. The label version is a stable hash of these
+configs plus the package version, so a changed setting writes a new label version.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+
+from ghost_tasks import __version__
+from ghost_tasks.errors import GhostError
+
+CAMERA_MODEL_CHOICES = (
+    "auto",
+    "SIMPLE_RADIAL_FISHEYE",
+    "SIMPLE_RADIAL",
+    "RADIAL",
+    "RADIAL_FISHEYE",
+    "OPENCV",
+    "OPENCV_FISHEYE",
+    "PINHOLE",
+    "SIMPLE_PINHOLE",
+)
+
+
+@dataclass(frozen=True)
+class FramesConfig:
+    fps: float = 10.0  # paper §III-A: "temporally subsampled at 10 fps"
+    size: tuple[int, int] | None = (1280, 720)  # paper §III-A: 720x1280 (W, H); None = native
+    source_fps: float = 10.0  # image folders carry no timing; KITTI and the paper run at 10 Hz
+    chunk_frames: int = 12000  # paper §III-B: "20-minute (12,000-frame) intervals"
+    chunk_overlap: int = 50  # = mask horizon, so a chunk's last frames keep their 5 s future
+    min_frames: int = 20  # below this SfM has too little baseline to make a model (measured)
+
+
+@dataclass(frozen=True)
+class KeyframeConfig:
+    # Stops in traffic make many near-identical frames that multiplied pose error ~10x
+    # (measured on a 22-frame stop); frames whose median optical flow to the last keyframe
+    # is below this fraction of the image diagonal are folded into that keyframe.
+    min_flow_fraction: float = 0.002
+    analysis_width: int = 480  # flow is measured on a downscaled copy: fast, still sub-pixel
+
+
+@dataclass(frozen=True)
+class SfmConfig:
+    max_num_features: int = 1000  # paper §III-B: "maximum of 1,000 features per frame"
+    max_ratio: float = 0.7  # paper §III-B: "maximum matching ratio of 0.7"
+    min_num_inliers: int = 30  # paper §III-B: "minimum number of inliers to 30"
+    overlap: int = 10  # COLMAP sequential matcher default: 10 neighbours (1 s at 10 fps)
+    # COLMAP's quadratic overlap adds pairs at offsets 2^k up to 512 frames (51 s): on forward
+    # driving those almost never share view, so they cost matching time for no tracks.
+    quadratic_overlap: bool = False
+    camera_model: str = "auto"  # paper: SIMPLE_RADIAL_FISHEYE; auto picks it or SIMPLE_RADIAL per video
+    auto_candidates: tuple[str, ...] = ("SIMPLE_RADIAL", "SIMPLE_RADIAL_FISHEYE")
+    intrinsics: tuple[float, ...] | None = None  # known camera params (COLMAP order), kept fixed
+    focal_length_factor: float = 1.2  # COLMAP's guess f = 1.2 max(W, H) when nothing is known
+    calibration_frames: int = 120  # keyframes in the self-calibration pass that picks the model
+    mapper: str = "incremental"  # paper: incremental; "global" = GLOMAP
+    min_model_frames: int = 20  # smaller models are dropped (too short for a 5 s horizon)
+    # Forward motion gives "no good initial pair" with COLMAP's init defaults (16 deg, 0.95);
+    # these relaxed values reconstructed kitti_forward_straight 51/51 (measured).
+    relaxed_init_min_tri_angle: float = 4.0
+    relaxed_init_max_forward_motion: float = 0.999
+    relaxed_init_min_num_inliers: int = 50
+    num_threads: int = field(default_factory=lambda: os.cpu_count() or 1)
+    device: str = "auto"  # auto | cpu | cuda (pycolmap-cuda12 when installed)
+    random_seed: int = 0  # deterministic RANSAC and mapper
+
+    def version_dict(self) -> dict:
+        """Fields that change results (thread count and device do not)."""
+        values = dataclasses.asdict(self)
+        values.pop("num_threads")
+        values.pop("device")
+        return values
+
+
+@dataclass(frozen=True)
+class HeightConfig:
+    roi_u_min: float = 0.20  # paper §III-C: 0.20 W < u
+    roi_u_max: float = 0.80  # paper §III-C: u < 0.80 W
+    roi_v_min: float = 0.75  # paper §III-C: v > 0.75 H
+    # Paper: d_max = 1.0 SfM unit, which only fits its reconstruction scale. Scale-free here:
+    # the radius is this many median inter-keyframe steps (20 steps gave 1.71 m for 1.65 m on KITTI-03).
+    radius_in_steps: float = 20.0
+    min_points: int = 8  # fewer local ground points give no per-frame estimate
+    max_points: int = 400  # Theil-Sen is O(n^2): subsample the nearest points beyond this
+
+
+@dataclass(frozen=True)
+class MaskConfig:
+    horizon_seconds: float = 5.0  # paper §III-C: "subsequent 50 frames (5 seconds)"
+    width_factor: float = 1.5  # paper §III-C: "lateral width ... 1.5 x H_cam"
+    near_fraction: float = 1e-3  # near clipping plane, as a fraction of the camera height
+    step_fraction: float = 0.1  # ribbon resampling step, as a fraction of the camera height
+
+
+@dataclass(frozen=True)
+class QcConfig:
+    # Paper: null frames move more than 1e-4 SfM units yet give no mask; scale-free here:
+    # a frame is stationary when the path over its horizon is shorter than this x height.
+    stationary_travel_fraction: float = 0.5
+    min_mask_fraction: float = 1e-4  # a mask smaller than this share of the image is not valid
+    min_future_fraction: float = 0.5  # share of the horizon that must be registered in the model
+
+
+@dataclass(frozen=True)
+class LabelConfig:
+    frames: FramesConfig = field(default_factory=FramesConfig)
+    keyframes: KeyframeConfig = field(default_factory=KeyframeConfig)
+    sfm: SfmConfig = field(default_factory=SfmConfig)
+    height: HeightConfig = field(default_factory=HeightConfig)
+    masks: MaskConfig = field(default_factory=MaskConfig)
+    qc: QcConfig = field(default_factory=QcConfig)
+
+    @property
+    def horizon_frames(self) -> int:
+        return int(round(self.masks.horizon_seconds * self.frames.fps))
+
+    def version_dict(self) -> dict:
+        values = dataclasses.asdict(self)
+        values["sfm"] = self.sfm.version_dict()
+        values["package_version"] = __version__
+        return values
+
+    @property
+    def label_version(self) -> str:
+        """Stable hash of everything that changes labels: `v-<12 hex>`."""
+        canonical = json.dumps(self.version_dict(), sort_keys=True, default=list)
+        return "v-" + hashlib.sha256(canonical.encode()).hexdigest()[:12]
+
+
+def parse_size(text: str) -> tuple[int, int] | None:
+    """`1280x720` -> (1280, 720); `native` -> None."""
+    if text.strip().lower() == "native":
+        return None
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise GhostError(f"size must be WxH (e.g. 1280x720) or 'native', got {text!r}") from None
+    if width <= 0 or height <= 0:
+        raise GhostError(f"size must be positive, got {text!r}")
+    return width, height

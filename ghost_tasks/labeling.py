@@ -1,0 +1,115 @@
+"""One chunk, end to end in memory: keyframes -> SfM -> camera height -> masks -> QC.
+
+This is the unit of work that flows fan out (one task per chunk) and that the CLI runs in a
+loop; it reads frames from a local scratch folder and returns values, never writing the store.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ghost_tasks.camera_height import HeightEstimate, estimate_camera_height
+from ghost_tasks.config import LabelConfig
+from ghost_tasks.frames import Chunk
+from ghost_tasks.keyframes import select_keyframes
+from ghost_tasks.masks import FutureTrack, future_track, render_trajectory_mask
+from ghost_tasks.qc import FrameStatus, classify_before_mask, classify_mask
+from ghost_tasks.sfm import SfmResult, SparseModel, reconstruct
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FrameLabel:
+    frame_index: int
+    status: str
+    reason: str
+    model_id: int | None
+    camera_height: float | None  # model units of the frame's model
+    mask: np.ndarray | None  # 0/255 uint8, frame size; only for status ok
+
+
+@dataclass(frozen=True)
+class ChunkLabels:
+    chunk: Chunk
+    labels: tuple[FrameLabel, ...]  # one per owned frame, in order
+    sfm: SfmResult
+    heights: dict[int, HeightEstimate]  # per model id
+    keyframe_of: np.ndarray  # (stop - start,) keyframe frame index of each chunk frame
+
+
+def label_chunk(
+    frame_paths: list[Path],
+    chunk: Chunk,
+    num_video_frames: int,
+    work_dir: Path,
+    config: LabelConfig,
+    progress: Callable[[str], None] | None = None,
+) -> ChunkLabels:
+    """Label the owned frames of `chunk`; `frame_paths[i]` is frame `chunk.start + i`."""
+    report = progress or (lambda stage: logger.info("chunk %d: %s", chunk.chunk_index, stage))
+    frame_indices = list(range(chunk.start, chunk.stop))
+    report("keyframes")
+    keyframe_local = select_keyframes(frame_paths, frame_indices, config.keyframes)
+    keyframe_of = np.arange(num_video_frames, dtype=np.int64)
+    keyframe_of[chunk.start : chunk.stop] = keyframe_local
+    keyframes = sorted(set(int(index) for index in keyframe_local))
+    report(f"sfm on {len(keyframes)} keyframes of {len(frame_indices)} frames")
+    image_dir = frame_paths[0].parent
+    names = [frame_paths[index - chunk.start].name for index in keyframes]
+    sfm = reconstruct(image_dir, names, work_dir, config.sfm)
+    report("camera height")
+    heights = {model.model_id: estimate_camera_height(model, config.height) for model in sfm.models}
+    report("masks")
+    labels = tuple(
+        _label_frame(frame_index, num_video_frames, keyframe_of, sfm.models, heights, config)
+        for frame_index in range(chunk.start, chunk.own_stop)
+    )
+    return ChunkLabels(chunk, labels, sfm, heights, keyframe_local)
+
+
+def _label_frame(
+    frame_index: int,
+    num_video_frames: int,
+    keyframe_of: np.ndarray,
+    models: tuple[SparseModel, ...],
+    heights: dict[int, HeightEstimate],
+    config: LabelConfig,
+) -> FrameLabel:
+    horizon = config.horizon_frames
+    track, model = _best_track(frame_index, keyframe_of, models, horizon)
+    camera_height = heights[model.model_id].camera_height if model is not None else None
+    status = classify_before_mask(frame_index, num_video_frames, horizon, track, camera_height, config.qc)
+    mask = None
+    if status is None:
+        mask = render_trajectory_mask(track, camera_height, model, config.masks)
+        status = classify_mask(frame_index, mask, config.qc)
+    return FrameLabel(
+        frame_index=frame_index,
+        status=status.status,
+        reason=status.reason,
+        model_id=model.model_id if model is not None else None,
+        camera_height=camera_height,
+        mask=mask if status.status == "ok" else None,
+    )
+
+
+def _best_track(
+    frame_index: int, keyframe_of: np.ndarray, models: tuple[SparseModel, ...], horizon: int
+) -> tuple[FutureTrack | None, SparseModel | None]:
+    """The frame's track in the model that registers most of its horizon (models may overlap)."""
+    best: tuple[FutureTrack | None, SparseModel | None] = (None, None)
+    for model in models:
+        track = future_track(model, keyframe_of, frame_index, horizon)
+        if track is not None and (best[0] is None or track.registered_fraction > best[0].registered_fraction):
+            best = (track, model)
+    return best
+
+
+def statuses_of(labels: tuple[FrameLabel, ...]) -> list[FrameStatus]:
+    return [FrameStatus(label.frame_index, label.status, label.reason) for label in labels]

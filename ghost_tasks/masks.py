@@ -1,0 +1,81 @@
+"""Trajectory masks: the next 5 s of camera centres, dropped to the road, drawn as a ribbon.
+
+Paper §III-C: P_ground = P_cam + H_cam e_y, e_y the current camera's down axis; ribbon width
+1.5 x H_cam; projected through the estimated camera, distortion included. Stationary frames
+share their keyframe's pose (see keyframes.py), so a frame's future is looked up through it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ghost_tasks import geometry
+from ghost_tasks.config import MaskConfig
+from ghost_tasks.sfm import SparseModel
+
+
+@dataclass(frozen=True)
+class FutureTrack:
+    """Where one frame's camera goes over the horizon, in one model's coordinates."""
+
+    frame_index: int
+    model_id: int
+    rotation: np.ndarray  # (3, 3) world -> camera of the frame itself
+    translation: np.ndarray  # (3,)
+    centers: np.ndarray  # (K, 3) the frame's centre then its registered future centres
+    registered_fraction: float  # share of the horizon's frames that the model registered
+    travel: float  # path length of `centers`, model units
+
+
+def future_track(
+    model: SparseModel, keyframe_of: np.ndarray, frame_index: int, horizon_frames: int
+) -> FutureTrack | None:
+    """The frame's pose and future centres in `model`, or None if the frame is not in it.
+
+    `keyframe_of[f]` is the keyframe whose pose frame f shares (itself when it moved).
+    """
+    own_row = _row_of(model, np.array([keyframe_of[frame_index]]))[0]
+    if own_row < 0:
+        return None
+    window_rows = _row_of(model, keyframe_of[frame_index : frame_index + horizon_frames + 1])
+    rows = window_rows[window_rows >= 0]
+    registered_fraction = len(rows) / max(len(window_rows), 1)
+    centers = geometry.camera_centers(model.rotations[rows], model.translations[rows])
+    travel = float(np.linalg.norm(np.diff(centers, axis=0), axis=1).sum()) if len(rows) > 1 else 0.0
+    return FutureTrack(
+        frame_index=frame_index,
+        model_id=model.model_id,
+        rotation=model.rotations[own_row],
+        translation=model.translations[own_row],
+        centers=centers,
+        registered_fraction=registered_fraction,
+        travel=travel,
+    )
+
+
+def _row_of(model: SparseModel, frame_indices: np.ndarray) -> np.ndarray:
+    """Row of each frame in the model's sorted frame list, -1 where it is not registered."""
+    rows = np.searchsorted(model.frame_indices, frame_indices)
+    rows = np.minimum(rows, max(model.num_frames - 1, 0))
+    found = model.num_frames > 0 and model.frame_indices[rows] == frame_indices
+    return np.where(found, rows, -1)
+
+
+def render_trajectory_mask(
+    track: FutureTrack, camera_height: float, model: SparseModel, config: MaskConfig
+) -> np.ndarray:
+    """Binary mask (0/255, frame size) of the ribbon under the future track."""
+    down = track.rotation[1, :]  # the current camera's down axis in world coordinates
+    ground = geometry.ground_track(track.centers, down, camera_height)
+    return geometry.rasterize_ribbon(
+        track.rotation,
+        track.translation,
+        ground,
+        down,
+        half_width=0.5 * config.width_factor * camera_height,
+        camera=model.camera,
+        near=config.near_fraction * camera_height,
+        max_step=config.step_fraction * camera_height,
+    )

@@ -1,0 +1,72 @@
+"""Quality control: a status and a reason for every frame, and a per-video summary.
+
+Statuses: ok, stationary (did not move over the horizon: a legitimate stop), null (moved, yet
+no valid mask: the paper's "null frames"), unregistered (SfM left it out), no_future (the
+video ends before the horizon does).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from ghost_tasks.config import QcConfig
+from ghost_tasks.masks import FutureTrack
+
+STATUSES = ("ok", "stationary", "null", "unregistered", "no_future")
+
+
+@dataclass(frozen=True)
+class FrameStatus:
+    frame_index: int
+    status: str
+    reason: str
+
+
+def classify_before_mask(
+    frame_index: int,
+    num_video_frames: int,
+    horizon_frames: int,
+    track: FutureTrack | None,
+    camera_height: float | None,
+    config: QcConfig,
+) -> FrameStatus | None:
+    """Status from the cheap checks, or None when the frame's mask should be drawn."""
+    if frame_index + horizon_frames >= num_video_frames:
+        return FrameStatus(frame_index, "no_future", f"video ends {num_video_frames - 1 - frame_index} frames later")
+    if track is None:
+        return FrameStatus(frame_index, "unregistered", "frame not in any SfM model")
+    if camera_height is None:
+        return FrameStatus(frame_index, "null", "no ground points to estimate the camera height")
+    if track.travel < config.stationary_travel_fraction * camera_height:
+        return FrameStatus(
+            frame_index, "stationary", f"travel {track.travel / camera_height:.2f} x height over the horizon"
+        )
+    if track.registered_fraction < config.min_future_fraction:
+        return FrameStatus(frame_index, "null", f"only {track.registered_fraction:.0%} of the horizon registered")
+    return None
+
+
+def classify_mask(frame_index: int, mask: np.ndarray, config: QcConfig) -> FrameStatus:
+    """A moving frame is ok only if its ribbon lands in the image."""
+    fraction = float(np.count_nonzero(mask)) / mask.size
+    if fraction < config.min_mask_fraction:
+        return FrameStatus(frame_index, "null", "trajectory projects outside the image")
+    return FrameStatus(frame_index, "ok", "")
+
+
+def summarize(statuses: list[FrameStatus], heights: dict[int, float | None], notes: list[str]) -> dict:
+    """Per-video counts, yield (ok / frames that have a future), heights and model notes."""
+    counts = Counter(status.status for status in statuses)
+    with_future = len(statuses) - counts.get("no_future", 0)
+    return {
+        "frames": len(statuses),
+        "counts": {name: counts.get(name, 0) for name in STATUSES},
+        "yield": counts.get("ok", 0) / with_future if with_future else 0.0,
+        "frames_with_future": with_future,
+        "camera_heights": {str(key): value for key, value in heights.items()},
+        "models": len(heights),
+        "notes": list(notes),
+    }

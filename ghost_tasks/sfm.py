@@ -1,0 +1,414 @@
+"""Structure from motion with pycolmap: SIFT, sequential matching, incremental or global mapping.
+
+The paper's recipe (1000 SIFT features, ratio 0.7, 30 inliers, one SIMPLE_RADIAL_FISHEYE
+camera per video, incremental mapper) plus what real footage needed, each measured:
+- COLMAP 4 treats fisheye pairs without a focal prior as degenerate (0 verified pairs), so
+  fisheye cameras always get a focal prior, taken from a self-calibration pass.
+- `auto` picks the camera model per video: a short self-calibration pass runs each candidate
+  and keeps the one that registers most frames at the lowest reprojection error.
+- Pure forward motion defeats COLMAP's initial-pair test; the mapper retries with relaxed
+  initialisation when the default leaves most frames unregistered.
+pycolmap is imported inside functions: imported before prefect it aborts the process at exit.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ghost_tasks.camera import FISHEYE_MODELS, Camera
+from ghost_tasks.config import CAMERA_MODEL_CHOICES, SfmConfig
+from ghost_tasks.errors import GhostError
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SparseModel:
+    """One reconstructed model as plain arrays (pycolmap objects neither pickle nor hash)."""
+
+    model_id: int
+    camera: Camera
+    frame_indices: np.ndarray  # (N,) int, sorted
+    rotations: np.ndarray  # (N, 3, 3) world -> camera
+    translations: np.ndarray  # (N, 3)
+    points_xyz: np.ndarray  # (P, 3) world
+    observation_frame: np.ndarray  # (M,) frame index of each 2D observation
+    observation_point: np.ndarray  # (M,) row into points_xyz
+    observation_xy: np.ndarray  # (M, 2) keypoint pixel coordinates
+    mean_reprojection_error: float
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.frame_indices)
+
+
+@dataclass(frozen=True)
+class SfmResult:
+    models: tuple[SparseModel, ...]
+    camera_model: str
+    model_dirs: tuple[Path, ...]  # COLMAP binary models, same order as `models`
+    notes: tuple[str, ...]  # why a fallback or choice was made, for the QC summary
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    reconstructions: dict
+    registered: int
+    reprojection_error: float
+    notes: tuple[str, ...]
+
+
+def frame_index_of(image_name: str) -> int:
+    """Frame images are named by their 0-based index in the sampled sequence."""
+    return int(Path(image_name).stem)
+
+
+def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config: SfmConfig) -> SfmResult:
+    """Reconstruct the frames `image_names` of `image_dir`; scratch files go to `work_dir`."""
+    import pycolmap
+
+    _validate(config)
+    pycolmap.set_random_seed(config.random_seed)
+    pycolmap.logging.minloglevel = 0 if logger.isEnabledFor(logging.DEBUG) else 2
+    work_dir.mkdir(parents=True, exist_ok=True)
+    if len(image_names) < config.min_model_frames:
+        raise GhostError(
+            f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}"
+        )
+    notes: list[str] = []
+    database = work_dir / "features.db"
+    _extract_features(database, image_dir, image_names, config)
+
+    if config.intrinsics is not None:
+        model_name, params, prior = config.camera_model, tuple(config.intrinsics), True
+    elif config.camera_model == "auto" or config.mapper == "global":
+        model_name, params, calibration_notes = _self_calibrate(
+            database, image_dir, image_names, work_dir, config
+        )
+        notes.extend(calibration_notes)
+        prior = True
+    else:
+        model_name, params, prior = config.camera_model, None, config.camera_model in FISHEYE_MODELS
+        if prior:
+            notes.append(f"{model_name}: focal prior {config.focal_length_factor} x max(W, H)")
+
+    _set_camera(database, model_name, params, prior, config)
+    attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=config.intrinsics is not None)
+    notes.extend(attempt.notes)
+    return _collect(attempt, model_name, work_dir / "sparse", notes, config)
+
+
+def _validate(config: SfmConfig) -> None:
+    if config.camera_model not in CAMERA_MODEL_CHOICES:
+        raise GhostError(
+            f"unknown camera model {config.camera_model!r}; choose one of {', '.join(CAMERA_MODEL_CHOICES)}"
+        )
+    if config.mapper not in ("incremental", "global"):
+        raise GhostError(f"mapper must be incremental or global, got {config.mapper!r}")
+    if config.intrinsics is not None and config.camera_model == "auto":
+        raise GhostError("--intrinsics needs --camera-model (e.g. PINHOLE for fx,fy,cx,cy)")
+    if config.device not in ("auto", "cpu", "cuda"):
+        raise GhostError(f"device must be auto, cpu or cuda, got {config.device!r}")
+
+
+def _device(config: SfmConfig):
+    import pycolmap
+
+    if config.device == "cuda" and not pycolmap.has_cuda:
+        raise GhostError("--device cuda needs pycolmap-cuda12 (pip install 'ghost[cuda]')")
+    use_cuda = config.device == "cuda" or (config.device == "auto" and pycolmap.has_cuda)
+    return pycolmap.Device.cuda if use_cuda else pycolmap.Device.cpu
+
+
+def _extract_features(database: Path, image_dir: Path, image_names: list[str], config: SfmConfig) -> None:
+    import pycolmap
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "SIMPLE_RADIAL"  # replaced by _set_camera; keypoints do not depend on it
+    reader.default_focal_length_factor = config.focal_length_factor
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.sift.max_num_features = config.max_num_features
+    extraction.num_threads = config.num_threads
+    pycolmap.extract_features(
+        database,
+        image_dir,
+        image_names=list(image_names),
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extraction,
+        device=_device(config),
+    )
+
+
+def _set_camera(database: Path, model_name: str, params, prior_focal: bool, config: SfmConfig) -> None:
+    """Give the single camera its model, parameters and focal prior."""
+    import pycolmap
+
+    db = pycolmap.Database.open(database)
+    try:
+        (camera,) = db.read_all_cameras()
+        if params is None:
+            focal = config.focal_length_factor * max(camera.width, camera.height)
+            params = _default_params(model_name, focal, camera.width, camera.height)
+        new_camera = pycolmap.Camera(
+            model=model_name, width=camera.width, height=camera.height, params=list(params)
+        )
+        new_camera.camera_id = camera.camera_id
+        new_camera.has_prior_focal_length = prior_focal
+        db.update_camera(new_camera)
+    finally:
+        db.close()
+
+
+def _default_params(model_name: str, focal: float, width: int, height: int) -> tuple[float, ...]:
+    from ghost_tasks.camera import MODEL_PARAMS
+
+    values = {"f": focal, "fx": focal, "fy": focal, "cx": width / 2, "cy": height / 2}
+    return tuple(values.get(name, 0.0) for name in MODEL_PARAMS[model_name])
+
+
+def _match_and_map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, fixed: bool) -> _Attempt:
+    _match(database, config)
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True)
+    num_images = _num_images(database)
+    attempt = _map(database, image_dir, out_dir, config, relaxed=False, fixed=fixed)
+    if config.mapper == "incremental" and attempt.registered < 0.5 * num_images:
+        relaxed_dir = out_dir.with_name(out_dir.name + "_relaxed")
+        if relaxed_dir.exists():
+            shutil.rmtree(relaxed_dir)
+        relaxed_dir.mkdir(parents=True)
+        retry = _map(database, image_dir, relaxed_dir, config, relaxed=True, fixed=fixed)
+        note = (
+            f"default init registered {attempt.registered}/{num_images} frames (forward motion "
+            f"defeats the initial pair); relaxed init registered {retry.registered}"
+        )
+        logger.info(note)
+        if retry.registered > attempt.registered:
+            shutil.rmtree(out_dir)
+            relaxed_dir.rename(out_dir)
+            return replace(retry, notes=retry.notes + (note,))
+        shutil.rmtree(relaxed_dir)
+        return replace(attempt, notes=attempt.notes + (note,))
+    return attempt
+
+
+def _num_images(database: Path) -> int:
+    import pycolmap
+
+    db = pycolmap.Database.open(database)
+    try:
+        return db.num_images()
+    finally:
+        db.close()
+
+
+def _match(database: Path, config: SfmConfig) -> None:
+    import pycolmap
+
+    db = pycolmap.Database.open(database)
+    try:
+        db.clear_matches()
+        db.clear_two_view_geometries()
+    finally:
+        db.close()
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.sift.max_ratio = config.max_ratio
+    matching.num_threads = config.num_threads
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = config.overlap
+    pairing.quadratic_overlap = config.quadratic_overlap
+    pairing.num_threads = config.num_threads
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.min_num_inliers = config.min_num_inliers
+    verification.ransac.random_seed = config.random_seed
+    pycolmap.match_sequential(
+        database,
+        matching_options=matching,
+        pairing_options=pairing,
+        verification_options=verification,
+        device=_device(config),
+    )
+
+
+def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, relaxed: bool, fixed: bool) -> _Attempt:
+    import pycolmap
+
+    if config.mapper == "global":
+        options = pycolmap.GlobalPipelineOptions()
+        options.num_threads = config.num_threads
+        options.random_seed = config.random_seed
+        options.min_model_size = config.min_model_frames
+        if fixed:
+            options.mapper.bundle_adjustment.refine_focal_length = False
+            options.mapper.bundle_adjustment.refine_extra_params = False
+        reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
+    else:
+        options = pycolmap.IncrementalPipelineOptions()
+        options.num_threads = config.num_threads
+        options.random_seed = config.random_seed
+        options.min_model_size = config.min_model_frames
+        options.mapper.num_threads = config.num_threads
+        options.mapper.random_seed = config.random_seed
+        if relaxed:
+            options.mapper.init_min_tri_angle = config.relaxed_init_min_tri_angle
+            options.mapper.init_max_forward_motion = config.relaxed_init_max_forward_motion
+            options.mapper.init_min_num_inliers = config.relaxed_init_min_num_inliers
+        if fixed:
+            options.ba_refine_focal_length = False
+            options.ba_refine_extra_params = False
+            options.mapper.abs_pose_refine_focal_length = False
+            options.mapper.abs_pose_refine_extra_params = False
+        reconstructions = pycolmap.incremental_mapping(database, image_dir, out_dir, options)
+    reconstructions = {
+        key: rec for key, rec in reconstructions.items() if rec.num_reg_images() >= config.min_model_frames
+    }
+    registered = sum(rec.num_reg_images() for rec in reconstructions.values())
+    errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
+    return _Attempt(reconstructions, registered, float(np.mean(errors)) if errors else float("inf"), ())
+
+
+def _self_calibrate(
+    database: Path, image_dir: Path, image_names: list[str], work_dir: Path, config: SfmConfig
+) -> tuple[str, tuple[float, ...], list[str]]:
+    """Pick the camera model (and a focal prior) from a short pass over the first frames.
+
+    SIMPLE_RADIAL needs no focal prior, so it runs first and its refined focal becomes the
+    prior for fisheye candidates, which COLMAP 4 cannot verify without one.
+    """
+    subset = image_names[: config.calibration_frames]
+    if config.camera_model == "auto":
+        candidates = list(config.auto_candidates)
+    else:
+        candidates = [config.camera_model]
+    if "SIMPLE_RADIAL" in candidates:
+        candidates.remove("SIMPLE_RADIAL")
+        candidates.insert(0, "SIMPLE_RADIAL")
+    notes: list[str] = []
+    calibration_db = work_dir / "calibration.db"
+    if len(subset) == len(image_names):
+        shutil.copyfile(database, calibration_db)
+    else:
+        _extract_features(calibration_db, image_dir, subset, config)
+    focal_prior: float | None = None
+    results: list[tuple[str, tuple[float, ...], _Attempt]] = []
+    for model_name in candidates:
+        candidate_db = work_dir / f"calibration_{model_name}.db"
+        shutil.copyfile(calibration_db, candidate_db)
+        needs_prior = model_name in FISHEYE_MODELS or config.mapper == "global"
+        params = None
+        if needs_prior and focal_prior is not None:
+            params = _params_with_focal(model_name, focal_prior, _camera_size(candidate_db))
+        _set_camera(candidate_db, model_name, params, needs_prior and focal_prior is not None or model_name in FISHEYE_MODELS, config)
+        calibration_config = replace(config, mapper="incremental")
+        attempt = _match_and_map(
+            candidate_db, image_dir, work_dir / f"calibration_{model_name}", calibration_config, fixed=False
+        )
+        best = _largest(attempt.reconstructions)
+        if best is not None:
+            camera = best.cameras[next(iter(best.cameras))]
+            refined = tuple(float(value) for value in camera.params)
+            if focal_prior is None:
+                focal_prior = float(camera.mean_focal_length())
+            results.append((model_name, refined, attempt))
+        notes.append(
+            f"calibration {model_name}: {attempt.registered}/{len(subset)} frames, "
+            f"reprojection error {attempt.reprojection_error:.3f} px"
+        )
+        logger.info(notes[-1])
+    if not results:
+        raise GhostError(
+            f"self-calibration failed: no camera model ({', '.join(candidates)}) reconstructed "
+            f"the first {len(subset)} frames"
+        )
+    most_registered = max(result[2].registered for result in results)
+    eligible = [result for result in results if result[2].registered >= 0.95 * most_registered]
+    model_name, params, attempt = min(eligible, key=lambda result: result[2].reprojection_error)
+    notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
+    logger.info(notes[-1])
+    return model_name, params, notes
+
+
+def _camera_size(database: Path) -> tuple[int, int]:
+    import pycolmap
+
+    db = pycolmap.Database.open(database)
+    try:
+        (camera,) = db.read_all_cameras()
+        return camera.width, camera.height
+    finally:
+        db.close()
+
+
+def _params_with_focal(model_name: str, focal: float, size: tuple[int, int]) -> tuple[float, ...]:
+    return _default_params(model_name, focal, size[0], size[1])
+
+
+def _largest(reconstructions: dict):
+    if not reconstructions:
+        return None
+    return max(reconstructions.values(), key=lambda rec: rec.num_reg_images())
+
+
+def _collect(attempt: _Attempt, model_name: str, sparse_dir: Path, notes: list[str], config: SfmConfig) -> SfmResult:
+    ordered = sorted(attempt.reconstructions.items(), key=lambda item: -item[1].num_reg_images())
+    models: list[SparseModel] = []
+    model_dirs: list[Path] = []
+    for new_id, (key, reconstruction) in enumerate(ordered):
+        model_dir = sparse_dir / str(key)
+        model_dir.mkdir(parents=True, exist_ok=True)
+        reconstruction.write_binary(str(model_dir))
+        models.append(to_sparse_model(reconstruction, new_id))
+        model_dirs.append(model_dir)
+    if not models:
+        notes.append("no model reached the minimum size")
+    return SfmResult(tuple(models), model_name, tuple(model_dirs), tuple(notes))
+
+
+def to_sparse_model(reconstruction, model_id: int) -> SparseModel:
+    """Copy a pycolmap.Reconstruction into plain arrays."""
+    (camera_id,) = list(reconstruction.cameras)[:1]
+    colmap_camera = reconstruction.cameras[camera_id]
+    camera = Camera(
+        colmap_camera.model.name,
+        int(colmap_camera.width),
+        int(colmap_camera.height),
+        tuple(float(value) for value in colmap_camera.params),
+    )
+    point_ids = np.array(sorted(reconstruction.point3D_ids()), dtype=np.int64)
+    row_of_point = {int(point_id): row for row, point_id in enumerate(point_ids)}
+    points_xyz = np.array([reconstruction.points3D[int(pid)].xyz for pid in point_ids]).reshape(-1, 3)
+    frames, rotations, translations = [], [], []
+    obs_frame, obs_point, obs_xy = [], [], []
+    for image in reconstruction.images.values():
+        if not image.has_pose:
+            continue
+        frame_index = frame_index_of(image.name)
+        pose = image.cam_from_world()
+        frames.append(frame_index)
+        rotations.append(pose.rotation.matrix())
+        translations.append(np.asarray(pose.translation))
+        for point2d in image.points2D:
+            if point2d.has_point3D():
+                obs_frame.append(frame_index)
+                obs_point.append(row_of_point[int(point2d.point3D_id)])
+                obs_xy.append(point2d.xy)
+    order = np.argsort(frames)
+    return SparseModel(
+        model_id=model_id,
+        camera=camera,
+        frame_indices=np.asarray(frames, dtype=np.int64)[order],
+        rotations=np.asarray(rotations).reshape(-1, 3, 3)[order],
+        translations=np.asarray(translations).reshape(-1, 3)[order],
+        points_xyz=points_xyz,
+        observation_frame=np.asarray(obs_frame, dtype=np.int64),
+        observation_point=np.asarray(obs_point, dtype=np.int64),
+        observation_xy=np.asarray(obs_xy, dtype=float).reshape(-1, 2),
+        mean_reprojection_error=float(reconstruction.compute_mean_reprojection_error()),
+    )

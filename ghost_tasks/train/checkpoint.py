@@ -1,0 +1,39 @@
+"""Checkpoint files: only tensors and plain values, so they load with `weights_only=True`."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from ghost_tasks.errors import InputError
+
+FORMAT = 1  # bump when the layout below changes
+
+
+def save_checkpoint(path: Path, **content: Any) -> None:
+    """Write atomically (temp file + rename): a crash mid-save leaves the previous checkpoint."""
+    import torch
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save({"format": FORMAT, **content}, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A ghost checkpoint's dict (model, optimizer, epoch, best_val_loss, config); bad files are InputErrors."""
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"checkpoint {path} does not exist")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as error:  # noqa: BLE001 - corrupt, truncated or foreign file, one line for the user
+        raise InputError(f"checkpoint {path} is unreadable: {str(error).splitlines()[0]}") from error
+    if not isinstance(state, dict) or "model" not in state or "config" not in state:
+        raise InputError(f"{path} is not a ghost training checkpoint (no model/config)")
+    if state.get("format") != FORMAT:
+        raise InputError(f"checkpoint {path} has format {state.get('format')}, this ghost reads {FORMAT}")
+    return state

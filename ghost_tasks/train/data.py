@@ -1,0 +1,191 @@
+"""Training samples from the shard store: split by video, resize, and batch-side normalisation.
+
+The loader does only what must happen per sample on the CPU (PNG decode in the store's
+Dataset, one resize) and hands uint8 tensors over, a quarter of the bytes of float32 through
+pinned memory; photometric jitter and ImageNet normalisation run on the batch on the device.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import re
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from ghost_tasks.errors import InputError
+
+if TYPE_CHECKING:
+    import torch
+
+logger = logging.getLogger(__name__)
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)  # paper, Pre-training: "standard ImageNet normalization"
+IMAGENET_STD = (0.229, 0.224, 0.225)
+SIZE_MULTIPLE = 32  # paper, Pre-training: both sides divisible by 32 (five encoder stride-2 stages)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'1280x704' -> (1280, 704), width first; both sides must be positive multiples of 32."""
+    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not match:
+        raise InputError(f"bad size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x704")
+    size = (int(match[1]), int(match[2]))
+    check_size(size)
+    return size
+
+
+def check_size(size: tuple[int, int]) -> None:
+    width, height = size
+    if width <= 0 or height <= 0 or width % SIZE_MULTIPLE or height % SIZE_MULTIPLE:
+        near = "x".join(str(max(SIZE_MULTIPLE, round(v / SIZE_MULTIPLE) * SIZE_MULTIPLE)) for v in size)
+        raise InputError(f"size {width}x{height} is not a multiple of {SIZE_MULTIPLE} on both sides; try {near}")
+
+
+@dataclass(frozen=True)
+class VideoSplit:
+    train: tuple[str, ...]
+    val: tuple[str, ...]
+    val_is_train: bool  # one video only: validation reuses the training frames (optimistic)
+
+
+def video_bucket(video_id: str) -> float:
+    """A stable number in [0, 1) per video: its side of the split never changes as videos are added."""
+    digest = hashlib.sha256(video_id.encode("utf-8")).digest()
+    return int.from_bytes(digest[:8], "big") / 2**64
+
+
+def split_by_video(video_ids: list[str] | tuple[str, ...], val_fraction: float) -> VideoSplit:
+    """Hold out whole videos (never frames of one video on both sides) by hash of their id.
+
+    At least one video is held out when there are two or more; with a single video there is
+    nothing to hold out, so validation reuses the training set and says so.
+    """
+    videos = sorted(set(video_ids), key=lambda v: (video_bucket(v), v))
+    if not videos:
+        raise InputError("the store holds no labeled frames with status 'ok' for this version")
+    if len(videos) == 1:
+        logger.warning(
+            "only one video (%s): validating on the training frames; val metrics are optimistic", videos[0]
+        )
+        return VideoSplit(train=tuple(videos), val=tuple(videos), val_is_train=True)
+    val = [v for v in videos if video_bucket(v) < val_fraction] or videos[:1]
+    if len(val) == len(videos):
+        val = val[:-1]
+    train = [v for v in videos if v not in set(val)]
+    return VideoSplit(train=tuple(sorted(train)), val=tuple(sorted(val)), val_is_train=False)
+
+
+class ResizedSamples:
+    """Map-style Dataset over the store's (image, mask, meta) items: (uint8 3xHxW, uint8 1xHxW).
+
+    The mask is resized with area averaging like the image, so boundary pixels carry soft path
+    probabilities the loss takes as they are. No flips: mirroring swaps the driving side.
+    """
+
+    def __init__(self, base: Any, size: tuple[int, int]):
+        check_size(size)
+        self.base = base
+        self.size = size
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        import torch
+
+        image, mask, _meta = self.base[index]
+        image = resize(image, self.size)
+        mask = resize(mask, self.size)
+        return (
+            torch.from_numpy(image).permute(2, 0, 1).contiguous(),
+            torch.from_numpy(mask)[None].contiguous(),
+        )
+
+
+def resize(array: Any, size: tuple[int, int]) -> Any:
+    """cv2 resize to (width, height): area averaging when shrinking, bilinear when growing."""
+    import cv2
+
+    height, width = array.shape[:2]
+    if (width, height) == tuple(size):
+        return array
+    shrink = size[0] * size[1] < width * height
+    return cv2.resize(array, tuple(size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def to_model_input(
+    images: torch.Tensor, device: torch.device, photometric: float = 0.0, channels_last: bool = False
+) -> torch.Tensor:
+    """uint8 (N, 3, H, W) -> ImageNet-normalised float32 on `device`, optionally jittered."""
+    import torch
+
+    x = images.to(device, non_blocking=True).float().div_(255)
+    if photometric > 0:
+        x = photometric_jitter(x, photometric)
+    mean = torch.tensor(IMAGENET_MEAN, device=device).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, device=device).view(1, 3, 1, 1)
+    x = (x - mean) / std
+    return x.contiguous(memory_format=torch.channels_last) if channels_last else x
+
+
+def to_target(masks: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """uint8 0..255 (N, 1, H, W) -> path probability in [0, 1] on `device`."""
+    return masks.to(device, non_blocking=True).float().div_(255)
+
+
+def photometric_jitter(x: torch.Tensor, strength: float) -> torch.Tensor:
+    """Per-image brightness, contrast and saturation factors in [1 - s, 1 + s] on [0, 1] RGB.
+
+    Only colour changes: the path's geometry in the image is the label, so nothing moves.
+    """
+    import torch
+
+    n = x.shape[0]
+
+    def factor() -> torch.Tensor:
+        return 1 + (torch.rand(n, 1, 1, 1, device=x.device) * 2 - 1) * strength
+
+    weights = torch.tensor((0.299, 0.587, 0.114), device=x.device).view(1, 3, 1, 1)
+    x = x * factor()
+    mean = (x * weights).sum(1, keepdim=True).mean((2, 3), keepdim=True)
+    x = (x - mean) * factor() + mean
+    gray = (x * weights).sum(1, keepdim=True)
+    x = (x - gray) * factor() + gray
+    return x.clamp_(0, 1)
+
+
+@dataclass(frozen=True)
+class TrainingData:
+    train: Any  # ResizedSamples over the training videos
+    val: Any  # ResizedSamples over the held-out videos (or the training ones, see split)
+    split: VideoSplit
+    label_version: str
+
+
+def open_training_data(store: Any, label_version: str | None, size: tuple[int, int], val_fraction: float) -> TrainingData:
+    """Pin a label version (default: the store's latest complete one) and split its 'ok' frames by video.
+
+    `store` is what `storage.open_store` returns (or anything with the same reader methods).
+    """
+    version = label_version or store.latest_version()
+    if not version:
+        raise InputError("the store has no complete label version yet; label some video first (ghost label)")
+    try:
+        table = store.labels(version)
+    except (KeyError, FileNotFoundError, LookupError, ValueError) as error:
+        raise InputError(f"label version {version!r} is not in the store: {error}") from error
+    statuses = table.column("status").to_pylist()
+    videos = [v for v, s in zip(table.column("video_id").to_pylist(), statuses) if s == "ok"]
+    split = split_by_video(videos, val_fraction)
+    logger.info(
+        "label version %s: %d training video(s), %d validation video(s)", version, len(split.train), len(split.val)
+    )
+
+    def samples(ids: tuple[str, ...]) -> ResizedSamples:
+        return ResizedSamples(store.torch_dataset(version=version, videos=list(ids), statuses=("ok",)), size)
+
+    train = samples(split.train)
+    return TrainingData(
+        train=train, val=train if split.val_is_train else samples(split.val), split=split, label_version=version
+    )

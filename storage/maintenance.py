@@ -1,0 +1,194 @@
+"""Whole-store operations: `ghost store info|verify|gc` and the `ghost export` folder layout."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import logging
+import os
+import posixpath
+import time
+from typing import TYPE_CHECKING
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ghost_tasks.errors import InputError
+from storage.names import SHARD_DIGEST_CHARS, SHARD_NAME_RE, Layout, is_temp_name
+
+if TYPE_CHECKING:
+    from storage.store import Store
+
+logger = logging.getLogger(__name__)
+
+EXPORT_COLUMNS = ("frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id")
+DATA_TREES = ("frames/", "labels/", "models/")
+
+
+def _committed(store: "Store") -> list[tuple[str, dict]]:
+    """(manifest path, manifest) for every committed frames and labels manifest."""
+    found = []
+    for video_id in store.videos():
+        rel = Layout.frames_manifest(video_id)
+        found.append((rel, store._manifest(rel)))
+    for version in store.label_versions(complete_only=False):
+        for video_id in sorted(store._labelled_videos(version)):
+            rel = Layout.labels_manifest(video_id, version)
+            found.append((rel, store._manifest(rel)))
+    return found
+
+
+def _shards_of(manifest: dict) -> list[tuple[str, int, int | None]]:
+    """(path, bytes, rows or None) of every file a manifest references."""
+    shards = []
+    for entry in manifest["shards"]:
+        shards.append((entry["path"], entry["bytes"], entry["num_rows"]))
+        if entry.get("models"):
+            shards.append((entry["models"]["path"], entry["models"]["bytes"], None))
+    return shards
+
+
+def info(store: "Store") -> dict:
+    files = store.backend.list_files()
+    videos = store.videos()
+    frames = sum(store._frames_manifest(video_id)["num_frames"] for video_id in videos)
+    versions = []
+    for record in store._version_records():
+        version = record["label_version"]
+        labelled = sorted(store._labelled_videos(version))
+        statuses: dict[str, int] = {}
+        for video_id in labelled:
+            for entry in store._labels_manifest(video_id, version)["shards"]:
+                for status in entry["status"]:
+                    statuses[status] = statuses.get(status, 0) + 1
+        total = sum(statuses.values())
+        versions.append(
+            {
+                "version": version,
+                "created_at": record["created_at"],
+                "complete": bool(videos) and set(videos) <= set(labelled),
+                "videos": len(labelled),
+                "frames": total,
+                "statuses": statuses,
+                "yield": statuses.get("ok", 0) / total if total else 0.0,
+            }
+        )
+    referenced = {path for _, manifest in _committed(store) for path, _, _ in _shards_of(manifest)}
+    orphans = [entry for entry in files if is_temp_name(entry.path) or (entry.path.startswith(DATA_TREES) and entry.path not in referenced)]
+    return {
+        "uri": store.uri,
+        "videos": len(videos),
+        "frames": frames,
+        "label_versions": versions,
+        "latest_version": store.latest_version(),
+        "files": len(files),
+        "bytes": sum(entry.size for entry in files),
+        "orphan_files": len(orphans),
+        "orphan_bytes": sum(entry.size for entry in orphans),
+    }
+
+
+def _check_shard(store: "Store", rel: str, expected_bytes: int, expected_rows: int | None) -> list[str]:
+    """Problems of one referenced shard: missing, size, checksum (from its name), rows, decoding."""
+    uri = store.backend.uri_of(rel)
+    try:
+        data = store.backend.get(rel)
+    except FileNotFoundError:
+        return [f"missing shard {uri}"]
+    problems = []
+    if len(data) != expected_bytes:
+        problems.append(f"{uri}: {len(data)} bytes, manifest says {expected_bytes}")
+    match = SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
+    digest = hashlib.sha256(data).hexdigest()[:SHARD_DIGEST_CHARS]
+    if match is None or match["digest"] != digest:
+        problems.append(f"{uri}: checksum mismatch (content sha256 {digest}...)")
+    try:
+        table = pq.read_table(io.BytesIO(data))
+    except (pa.ArrowInvalid, OSError) as error:
+        return problems + [f"{uri}: unreadable parquet: {error}"]
+    if expected_rows is not None and table.num_rows != expected_rows:
+        problems.append(f"{uri}: {table.num_rows} rows, manifest says {expected_rows}")
+    return problems
+
+
+def verify(store: "Store") -> list[str]:
+    """Every manifest parses and every file it references is present, intact and readable."""
+    problems = []
+    try:
+        committed = _committed(store)
+    except InputError as error:
+        return [str(error)]
+    versions = set(store.label_versions(complete_only=False))
+    label_root = Layout.LABEL_MANIFESTS + "/"
+    for entry in store.backend.list_files(Layout.LABEL_MANIFESTS):
+        version = entry.path[len(label_root) :].split("/", 1)[0]
+        if version not in versions and not is_temp_name(entry.path):
+            problems.append(f"labels manifest {entry.path} has no version record")
+    for rel, manifest in committed:
+        for path, size, rows in _shards_of(manifest):
+            problems += _check_shard(store, path, size, rows)
+    for problem in problems:
+        logger.warning("verify: %s", problem)
+    return problems
+
+
+def gc(store: "Store", older_than_s: float) -> list[str]:
+    """Remove temp files and unreferenced shards last modified more than `older_than_s` ago.
+
+    Files are listed before manifests are read, so a shard committed meanwhile is kept; shards
+    staged but not yet committed are protected by the age threshold.
+    """
+    files = store.backend.list_files()
+    try:
+        referenced = {path for _, manifest in _committed(store) for path, _, _ in _shards_of(manifest)}
+    except InputError as error:
+        raise InputError(f"gc refused, a manifest is unreadable ({error}); run `ghost store verify`") from None
+    cutoff = time.time() - older_than_s
+    removed = []
+    for entry in files:
+        orphan_shard = entry.path.startswith(DATA_TREES) and SHARD_NAME_RE.fullmatch(posixpath.basename(entry.path))
+        if not (is_temp_name(entry.path) or (orphan_shard and entry.path not in referenced)):
+            continue
+        if entry.mtime > cutoff:
+            continue
+        store.backend.remove(entry.path)
+        removed.append(store.backend.uri_of(entry.path))
+        logger.info("gc removed %s", entry.path)
+    return removed
+
+
+def export(store: "Store", out_dir: str, version: str) -> list[str]:
+    """DIR/<video>/masks/<frame:06d>.png (status ok), DIR/<video>/frames.csv, DIR/<video>/models/<name>/*."""
+    written = []
+
+    def write(path: str, data: bytes) -> None:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(path, "wb") as handle:
+            handle.write(data)
+        written.append(path)
+
+    for video_id in sorted(store._labelled_videos(version)):
+        video_dir = os.path.join(out_dir, video_id)
+        manifest = store._labels_manifest(video_id, version)
+        rows = sorted(
+            (dict(zip((*EXPORT_COLUMNS, "has_mask"), values))
+             for entry in manifest["shards"]
+             for values in zip(*(entry[name] for name in (*EXPORT_COLUMNS, "has_mask")))),
+            key=lambda row: row["frame_index"],
+        )
+        for row in rows:
+            if row["status"] == "ok" and row["has_mask"]:
+                mask = store.read_mask(video_id, version, row["frame_index"])
+                write(os.path.join(video_dir, "masks", f"{row['frame_index']:06d}.png"), mask)
+        text = io.StringIO()
+        writer = csv.writer(text, lineterminator="\n")
+        writer.writerow(EXPORT_COLUMNS)
+        for row in rows:
+            writer.writerow(["" if row[name] is None else row[name] for name in EXPORT_COLUMNS])
+        write(os.path.join(video_dir, "frames.csv"), text.getvalue().encode())
+        for model_name, files in sorted(store.models(video_id, version).items()):
+            for filename, data in sorted(files.items()):
+                write(os.path.join(video_dir, "models", model_name, filename), data)
+    logger.info("exported %d files for label version %s to %s", len(written), version, out_dir)
+    return written

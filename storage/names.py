@@ -1,0 +1,131 @@
+"""Untrusted names (scraped video titles, label versions) and the store's path layout.
+
+Every path the store touches is built here from validated parts, so a name can never escape
+the store prefix: ids are restricted to `[a-z0-9_-]`, which has no separator and no dot.
+"""
+
+from __future__ import annotations
+
+import posixpath
+import re
+import unicodedata
+
+from ghost_tasks.errors import InputError
+
+DEFAULT_STORE = "./data/store"
+# A writer stages chunks for as long as labelling a video takes (hours for long videos);
+# gc leaves younger unreferenced shards alone so it never deletes a live writer's work.
+GC_GRACE_S = 86400.0
+SCHEMA_VERSION = 1  # bump when a shard or manifest field changes meaning (docs/store.md)
+STORE_MARKER = "ghost-store.json"
+TEMP_TAG = ".tmp-"  # temp files are "<final name>.tmp-<pid>-<random>", removed by gc
+
+VIDEO_ID_RE = re.compile(r"[a-z0-9][a-z0-9_-]{0,63}")
+LABEL_VERSION_RE = re.compile(r"[0-9a-z-]{1,64}")
+MODEL_NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
+MODEL_FILE_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")
+SHA256_RE = re.compile(r"[0-9a-f]{64}")
+SHARD_NAME_RE = re.compile(r"(?P<chunk>[0-9]{6})-(?P<digest>[0-9a-f]{32})\.parquet")
+
+SLUG_MAX = 40
+DIGEST_CHARS_IN_ID = 16  # 64 bits: collisions need ~4e9 videos
+SHARD_DIGEST_CHARS = 32  # truncated sha256 in shard names: the shard's checksum
+MAX_CHUNK_INDEX = 999_999
+
+
+def video_id_from_digest(sha256_hex: str, name_hint: str) -> str:
+    """A path-safe id, stable for the same content: "<slug of name>-<first 16 hex of sha256>".
+
+    The hash makes the id depend on content only (renaming a file keeps it); the slug is for
+    people reading listings and cannot carry separators, dots or non-ASCII characters.
+    """
+    digest = str(sha256_hex).strip().lower()
+    if not SHA256_RE.fullmatch(digest):
+        raise InputError(f"not a sha256 hex digest: {sha256_hex!r}")
+    return f"{slugify(name_hint)}-{digest[:DIGEST_CHARS_IN_ID]}"
+
+
+def slugify(name: str) -> str:
+    """Lower-case ASCII `[a-z0-9_-]`, at most 40 chars; "video" when nothing usable is left."""
+    stem = posixpath.basename(str(name).replace("\\", "/"))
+    stem = stem.rsplit(".", 1)[0] if "." in stem[1:] else stem
+    ascii_name = unicodedata.normalize("NFKD", stem).encode("ascii", "ignore").decode("ascii")
+    slug = re.sub(r"[^a-z0-9_]+", "-", ascii_name.lower())
+    slug = re.sub(r"-{2,}", "-", slug).strip("-_")[:SLUG_MAX].strip("-_")
+    return slug or "video"
+
+
+def check_video_id(video_id: str) -> str:
+    if not isinstance(video_id, str) or not VIDEO_ID_RE.fullmatch(video_id):
+        raise InputError(f"invalid video id {video_id!r}: expected [a-z0-9][a-z0-9_-]{{0,63}}")
+    return video_id
+
+
+def check_label_version(version: str) -> str:
+    if not isinstance(version, str) or not LABEL_VERSION_RE.fullmatch(version):
+        raise InputError(f"invalid label version {version!r}: expected [0-9a-z-]{{1,64}}")
+    return version
+
+
+def check_chunk_index(chunk_index: int) -> int:
+    if isinstance(chunk_index, bool) or not isinstance(chunk_index, int):
+        raise InputError(f"chunk index must be an int, got {chunk_index!r}")
+    if not 0 <= chunk_index <= MAX_CHUNK_INDEX:
+        raise InputError(f"chunk index {chunk_index} out of range [0, {MAX_CHUNK_INDEX}]")
+    return chunk_index
+
+
+def check_model_name(name: str) -> str:
+    if not isinstance(name, str) or not MODEL_NAME_RE.fullmatch(name):
+        raise InputError(f"invalid model name {name!r}: expected [A-Za-z0-9_-]{{1,64}}")
+    return name
+
+
+def check_model_file(name: str) -> str:
+    if not isinstance(name, str) or not MODEL_FILE_RE.fullmatch(name):
+        raise InputError(f"invalid model file name {name!r}")
+    return name
+
+
+def shard_name(chunk_index: int, digest: str) -> str:
+    """Content-addressed: the name carries the shard's checksum, so a rewrite is idempotent."""
+    return f"{chunk_index:06d}-{digest[:SHARD_DIGEST_CHARS]}.parquet"
+
+
+def is_temp_name(path: str) -> bool:
+    return TEMP_TAG in posixpath.basename(path)
+
+
+class Layout:
+    """Relative paths under the store root ("/" separated); see docs/store.md for the tree.
+
+    Manifests live apart from data so listing videos or versions lists only small files.
+    """
+
+    @staticmethod
+    def frames_manifest(video_id: str) -> str:
+        return f"manifests/frames/{check_video_id(video_id)}.json"
+
+    @staticmethod
+    def labels_manifest(video_id: str, version: str) -> str:
+        return f"manifests/labels/{check_label_version(version)}/{check_video_id(video_id)}.json"
+
+    @staticmethod
+    def version_record(version: str) -> str:
+        return f"manifests/versions/{check_label_version(version)}.json"
+
+    @staticmethod
+    def frames_dir(video_id: str) -> str:
+        return f"frames/{check_video_id(video_id)}"
+
+    @staticmethod
+    def labels_dir(video_id: str, version: str) -> str:
+        return f"labels/{check_label_version(version)}/{check_video_id(video_id)}"
+
+    @staticmethod
+    def models_dir(video_id: str, version: str) -> str:
+        return f"models/{check_label_version(version)}/{check_video_id(video_id)}"
+
+    FRAMES_MANIFESTS = "manifests/frames"
+    LABEL_MANIFESTS = "manifests/labels"
+    VERSION_RECORDS = "manifests/versions"

@@ -1,0 +1,546 @@
+"""The shard store: frames and versioned labels as Parquet shards, committed by manifests.
+
+Writes happen in two steps. `write_*_chunk` puts a content-addressed shard that nothing
+references yet (invisible to readers); `commit_*` reads the shards' footers and creates the
+video's manifest once (`Backend.put_once`). Readers only follow manifests, so they see a
+video whole or not at all; a crash leaves unreferenced shards and temp files for `gc`.
+"""
+
+from __future__ import annotations
+
+import datetime
+import json
+import logging
+import os
+import posixpath
+import threading
+from collections import OrderedDict
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ghost_tasks.errors import InputError
+from storage.backend import FsspecBackend, LocalBackend
+from storage.names import (
+    DEFAULT_STORE,
+    GC_GRACE_S,
+    SCHEMA_VERSION,
+    SHARD_NAME_RE,
+    STORE_MARKER,
+    Layout,
+    check_chunk_index,
+    check_label_version,
+    check_video_id,
+    is_temp_name,
+    shard_name,
+)
+from storage.shards import LABEL_INDEX_COLUMNS, ShardConfig, ShardFooter, encode_frames, encode_labels, encode_models, read_footer
+
+logger = logging.getLogger(__name__)
+
+OPEN_READERS = 64  # parquet footers kept per process; a footer is ~1 KB per row
+
+
+def open_store(uri: str | os.PathLike | None = None, storage_options: Mapping[str, Any] | None = None,
+               config: ShardConfig = ShardConfig()) -> "Store":
+    """Open (lazily create) the store at a local path, file://, s3://, gs:// or memory:// URI.
+
+    `storage_options` go to fsspec (e.g. `{"client_kwargs": {"endpoint_url": ...}}`); S3 also
+    honours the usual AWS_* environment variables, including AWS_ENDPOINT_URL.
+    """
+    text = os.fspath(uri) if uri is not None else DEFAULT_STORE
+    if not isinstance(text, str) or not text.strip():
+        raise InputError("empty store uri")
+    text = text.strip()
+    if "://" not in text or text.startswith("file://"):
+        path = text[len("file://") :] if text.startswith("file://") else text
+        if os.path.exists(path) and not os.path.isdir(path):
+            raise InputError(f"store path is not a directory: {path}")
+        return Store(LocalBackend(path), config)
+    import fsspec  # noqa: PLC0415 (fsspec is only needed for remote stores)
+
+    try:
+        fs, root = fsspec.core.url_to_fs(text, **dict(storage_options or {}))
+    except ImportError as error:
+        raise InputError(f"store {text}: missing filesystem package ({error}); e.g. pip install 'ghost[s3]'") from None
+    except (ValueError, TypeError) as error:
+        raise InputError(f"bad store uri {text!r}: {error}") from None
+    if not root.strip("/"):
+        raise InputError(f"store uri {text!r} names no bucket or folder")
+    return Store(FsspecBackend(fs, root), config, storage_options)
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="microseconds")
+
+
+def _json_bytes(value: Any, what: str) -> bytes:
+    try:
+        return json.dumps(value, indent=1, sort_keys=True, allow_nan=False).encode()
+    except (TypeError, ValueError) as error:
+        raise InputError(f"{what} is not JSON-serialisable: {error}") from None
+
+
+@dataclass(frozen=True)
+class FrameLocation:
+    shard: str  # path relative to the store root
+    row_group: int
+    row: int  # within the row group
+
+
+class Store:
+    """One store root. Safe to share between threads; reopened per process by the dataset."""
+
+    def __init__(self, backend: LocalBackend | FsspecBackend, config: ShardConfig = ShardConfig(),
+                 storage_options: Mapping[str, Any] | None = None) -> None:
+        self.backend = backend
+        self.config = config
+        self.storage_options = dict(storage_options or {})  # to reopen the store in worker processes
+        self._manifests: dict[str, dict] = {}  # immutable once created: safe to cache
+        self._locations: dict[str, dict[int, FrameLocation]] = {}
+        self._readers: OrderedDict[str, pq.ParquetFile] = OrderedDict()
+        self._lock = threading.RLock()
+        self._marker_checked = False
+        self._check_marker()
+
+    def __repr__(self) -> str:
+        return f"Store({self.uri!r})"
+
+    @property
+    def uri(self) -> str:
+        return self.backend.uri
+
+    @property
+    def stats(self):
+        """Bytes and reads served by this store object (see benchmarks/store_read.py)."""
+        return self.backend.stats
+
+    # ---------------------------------------------------------------- internals
+
+    def _check_marker(self) -> None:
+        try:
+            marker = json.loads(self.backend.get(STORE_MARKER))
+        except FileNotFoundError:
+            return
+        except (OSError, ValueError) as error:
+            raise InputError(f"store {self.uri}: unreadable {STORE_MARKER}: {error}") from None
+        if int(marker.get("schema_version", 0)) > SCHEMA_VERSION:
+            raise InputError(f"store {self.uri} has schema {marker['schema_version']}; this ghost reads <= {SCHEMA_VERSION}")
+        self._marker_checked = True
+
+    def _ensure_marker(self) -> None:
+        if not self._marker_checked:
+            self.backend.put_once(STORE_MARKER, _json_bytes({"format": "ghost-store", "schema_version": SCHEMA_VERSION}, "marker"))
+            self._marker_checked = True
+
+    def _manifest(self, rel: str) -> dict | None:
+        cached = self._manifests.get(rel)
+        if cached is not None:
+            return cached
+        try:
+            manifest = json.loads(self.backend.get(rel))
+        except FileNotFoundError:
+            return None
+        except ValueError as error:
+            raise InputError(f"corrupt manifest {self.backend.uri_of(rel)}: {error}") from None
+        if int(manifest.get("schema_version", 0)) > SCHEMA_VERSION:
+            raise InputError(f"manifest {rel} has schema {manifest['schema_version']}; this ghost reads <= {SCHEMA_VERSION}")
+        self._manifests[rel] = manifest
+        return manifest
+
+    def _frames_manifest(self, video_id: str) -> dict:
+        manifest = self._manifest(Layout.frames_manifest(video_id))
+        if manifest is None:
+            raise InputError(f"no frames for video {video_id} in store {self.uri}")
+        return manifest
+
+    def _labels_manifest(self, video_id: str, version: str) -> dict:
+        manifest = self._manifest(Layout.labels_manifest(video_id, version))
+        if manifest is None:
+            raise InputError(f"no labels version {version} for video {video_id} in store {self.uri}")
+        return manifest
+
+    def _parquet(self, rel: str) -> pq.ParquetFile:
+        """An open shard (footer parsed once per process), most recently used kept."""
+        with self._lock:
+            parquet_file = self._readers.get(rel)
+            if parquet_file is not None:
+                self._readers.move_to_end(rel)
+                return parquet_file
+            try:
+                reader = self.backend.open_read(rel)
+                parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), pre_buffer=False)
+            except FileNotFoundError:
+                raise InputError(f"missing shard {self.backend.uri_of(rel)}") from None
+            except (pa.ArrowInvalid, OSError) as error:
+                raise InputError(f"corrupt shard {self.backend.uri_of(rel)}: {error}") from None
+            self._readers[rel] = parquet_file
+            while len(self._readers) > OPEN_READERS:
+                _, old = self._readers.popitem(last=False)
+                old.close()
+            return parquet_file
+
+    def _read_cell(self, rel: str, row_group: int, row: int, column: str) -> Any:
+        with self._lock:
+            try:
+                table = self._parquet(rel).read_row_group(row_group, columns=[column])
+            except (pa.ArrowInvalid, OSError) as error:
+                raise InputError(f"corrupt shard {self.backend.uri_of(rel)}: {error}") from None
+        return table.column(0)[row].as_py()
+
+    def _staged_shard(self, uri: str, expected_dir: str) -> str:
+        rel = self.backend.rel_of(str(uri))
+        if rel is None or posixpath.dirname(rel) != expected_dir or not SHARD_NAME_RE.fullmatch(posixpath.basename(rel)):
+            raise InputError(f"chunk {uri} is not a staged shard of {expected_dir} in store {self.uri}")
+        return rel
+
+    def _footer(self, rel: str) -> ShardFooter:
+        with self._lock:
+            return read_footer(self._parquet(rel), self.backend.uri_of(rel))
+
+    def _put_shard(self, directory: str, chunk_index: int, encoded) -> str:
+        rel = f"{directory}/{shard_name(chunk_index, encoded.digest)}"
+        self._ensure_marker()
+        self.backend.put(rel, encoded.data)
+        logger.debug("staged %s (%d rows, %d bytes)", rel, len(encoded.index.get("frame_index", [])), len(encoded.data))
+        return rel
+
+    def _shard_entry(self, rel: str, footer: ShardFooter) -> dict:
+        return {
+            "path": rel,
+            "chunk_index": int(footer.header["chunk_index"]),
+            "bytes": self.backend.size(rel),
+            "num_rows": footer.num_rows,
+            "row_group_rows": footer.row_group_rows,
+            **footer.index,
+        }
+
+    def _commit(self, manifest_rel: str, manifest: dict) -> str:
+        """Create the manifest once; a lost race keeps the winner's (its shards are complete too)."""
+        data = _json_bytes(manifest, f"manifest {manifest_rel}")
+        if self.backend.put_once(manifest_rel, data):
+            logger.info("committed %s", self.backend.uri_of(manifest_rel))
+        else:
+            logger.info("%s was already committed; keeping it (staged shards left for gc)", manifest_rel)
+        return self.backend.uri_of(manifest_rel)
+
+    @staticmethod
+    def _check_unique_frames(entries: list[dict], what: str) -> int:
+        seen: dict[int, int] = {}
+        for entry in entries:
+            for frame_index in entry["frame_index"]:
+                if frame_index in seen:
+                    raise InputError(f"{what}: frame {frame_index} in chunks {seen[frame_index]} and {entry['chunk_index']}")
+                seen[frame_index] = entry["chunk_index"]
+        return len(seen)
+
+    def _read_footers(self, rels: list[str]) -> list[ShardFooter]:
+        if isinstance(self.backend, LocalBackend) or len(rels) < 4:
+            return [self._footer(rel) for rel in rels]
+        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+
+        with ThreadPoolExecutor(8) as pool:  # one round trip per footer on object stores
+            return list(pool.map(self._footer, rels))
+
+    # ---------------------------------------------------------------- frames
+
+    def has_frames(self, video_id: str) -> bool:
+        rel = Layout.frames_manifest(video_id)
+        return rel in self._manifests or self.backend.exists(rel)
+
+    def write_frame_chunk(self, video_id: str, chunk_index: int, rows: Iterable[Mapping]) -> str:
+        """Stage one chunk's frames (invisible until `commit_frames`); returns the shard's uri."""
+        check_video_id(video_id)
+        check_chunk_index(chunk_index)
+        encoded = encode_frames(video_id, chunk_index, rows, self.config)
+        return self.backend.uri_of(self._put_shard(Layout.frames_dir(video_id), chunk_index, encoded))
+
+    def commit_frames(self, video_id: str, meta: Mapping[str, Any], chunk_uris: list[str]) -> str:
+        """Publish the video's frames atomically; a no-op when they are already committed."""
+        manifest_rel = Layout.frames_manifest(video_id)
+        if not chunk_uris:
+            raise InputError(f"commit of frames for {video_id}: no chunks")
+        rels = sorted({self._staged_shard(uri, Layout.frames_dir(video_id)) for uri in chunk_uris})
+        entries = []
+        for rel, footer in zip(rels, self._read_footers(rels)):
+            if footer.header.get("kind") != "frames" or footer.header.get("video_id") != video_id:
+                raise InputError(f"shard {rel} does not hold frames of {video_id}")
+            entries.append(self._shard_entry(rel, footer))
+        entries.sort(key=lambda entry: (entry["chunk_index"], entry["frame_index"][0]))
+        manifest = {
+            "schema_version": SCHEMA_VERSION,
+            "kind": "frames",
+            "video_id": video_id,
+            "created_at": _now(),
+            "meta": dict(meta),
+            "num_frames": self._check_unique_frames(entries, f"frames of {video_id}"),
+            "shards": entries,
+        }
+        return self._commit(manifest_rel, manifest)
+
+    def video_meta(self, video_id: str) -> dict:
+        manifest = self._frames_manifest(video_id)
+        return {**manifest["meta"], "video_id": video_id, "committed_at": manifest["created_at"],
+                "num_stored_frames": manifest["num_frames"]}
+
+    def frames(self, video_id: str) -> pa.Table:
+        """frame_index, timestamp_s, chunk_index of a video's committed frames (no bytes read)."""
+        manifest = self._frames_manifest(video_id)
+        columns: dict[str, list] = {"frame_index": [], "timestamp_s": [], "chunk_index": []}
+        for entry in manifest["shards"]:
+            columns["frame_index"] += entry["frame_index"]
+            columns["timestamp_s"] += entry["timestamp_s"]
+            columns["chunk_index"] += [entry["chunk_index"]] * len(entry["frame_index"])
+        table = pa.table(
+            {
+                "frame_index": pa.array(columns["frame_index"], pa.int64()),
+                "timestamp_s": pa.array(columns["timestamp_s"], pa.float64()),
+                "chunk_index": pa.array(columns["chunk_index"], pa.int32()),
+            }
+        )
+        return table.sort_by("frame_index")
+
+    def _locate(self, manifest_rel: str, manifest: dict) -> dict[int, FrameLocation]:
+        locations = self._locations.get(manifest_rel)
+        if locations is None:
+            locations = {}
+            for entry in manifest["shards"]:
+                group_rows = entry["row_group_rows"]
+                for position, frame_index in enumerate(entry["frame_index"]):
+                    locations[frame_index] = FrameLocation(entry["path"], position // group_rows, position % group_rows)
+            self._locations[manifest_rel] = locations
+        return locations
+
+    def _frame_location(self, video_id: str, frame_index: int) -> FrameLocation:
+        rel = Layout.frames_manifest(video_id)
+        location = self._locate(rel, self._frames_manifest(video_id)).get(int(frame_index))
+        if location is None:
+            raise InputError(f"video {video_id} has no frame {frame_index}")
+        return location
+
+    def read_frame(self, video_id: str, frame_index: int) -> bytes:
+        """PNG bytes of one frame: one row group read (after the shard footer, cached)."""
+        location = self._frame_location(video_id, frame_index)
+        cell = self._read_cell(location.shard, location.row_group, location.row, "image")
+        return cell["bytes"]
+
+    def iter_frames(self, video_id: str, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, bytes]]:
+        """(frame_index, PNG bytes) for committed frames with start <= frame_index < stop, in order."""
+        indices = self.frames(video_id)["frame_index"].to_pylist()
+        for frame_index in indices:
+            if frame_index >= start and (stop is None or frame_index < stop):
+                yield frame_index, self.read_frame(video_id, frame_index)
+
+    def materialize_frames(self, video_id: str, start: int, stop: int | None, local_dir: str | os.PathLike) -> list[str]:
+        """Write frames as `{frame_index:06d}.png` into a local scratch folder (COLMAP reads files)."""
+        os.makedirs(local_dir, exist_ok=True)
+        paths = []
+        for frame_index, data in self.iter_frames(video_id, start, stop):
+            path = os.path.join(os.fspath(local_dir), f"{frame_index:06d}.png")
+            with open(path, "wb") as handle:
+                handle.write(data)
+            paths.append(path)
+        return paths
+
+    def videos(self) -> list[str]:
+        """Videos with committed frames, sorted."""
+        names = [posixpath.basename(entry.path) for entry in self.backend.list_files(Layout.FRAMES_MANIFESTS)]
+        return sorted(name[: -len(".json")] for name in names if name.endswith(".json") and not is_temp_name(name))
+
+    # ---------------------------------------------------------------- labels
+
+    def has_labels(self, video_id: str, label_version: str) -> bool:
+        rel = Layout.labels_manifest(video_id, label_version)
+        return rel in self._manifests or self.backend.exists(rel)
+
+    def write_label_chunk(self, video_id: str, label_version: str, chunk_index: int, rows: Iterable[Mapping],
+                          model_files: Mapping[str, Mapping[str, bytes]] | None = None) -> str:
+        """Stage one chunk's labels and its COLMAP model files; returns the label shard's uri."""
+        check_video_id(video_id)
+        check_label_version(label_version)
+        check_chunk_index(chunk_index)
+        models = None
+        if model_files:
+            encoded_models = encode_models(video_id, chunk_index, model_files)
+            models_rel = self._put_shard(Layout.models_dir(video_id, label_version), chunk_index, encoded_models)
+            models = {"path": models_rel, "names": encoded_models.index["model_name"]}
+        encoded = encode_labels(video_id, label_version, chunk_index, rows, models, self.config)
+        return self.backend.uri_of(self._put_shard(Layout.labels_dir(video_id, label_version), chunk_index, encoded))
+
+    def commit_labels(self, video_id: str, label_version: str, config: Mapping[str, Any], summary: Mapping[str, Any],
+                      chunk_uris: list[str]) -> str:
+        """Publish a video's labels of one version atomically; a no-op when already committed."""
+        check_video_id(video_id)
+        check_label_version(label_version)
+        if not chunk_uris:
+            raise InputError(f"commit of labels {label_version} for {video_id}: no chunks")
+        self._record_version(label_version, config)
+        directory = Layout.labels_dir(video_id, label_version)
+        rels = sorted({self._staged_shard(uri, directory) for uri in chunk_uris})
+        entries, model_owner = [], {}
+        for rel, footer in zip(rels, self._read_footers(rels)):
+            header = footer.header
+            if header.get("kind") != "labels" or header.get("video_id") != video_id or header.get("label_version") != label_version:
+                raise InputError(f"shard {rel} does not hold labels {label_version} of {video_id}")
+            entry = self._shard_entry(rel, footer)
+            models = header.get("models")
+            if models:
+                if not self.backend.exists(models["path"]):
+                    raise InputError(f"label shard {rel} refers to missing models shard {models['path']}")
+                for name in models["names"]:
+                    if name in model_owner:
+                        raise InputError(f"labels of {video_id}: model {name} in chunks {model_owner[name]} and {entry['chunk_index']}")
+                    model_owner[name] = entry["chunk_index"]
+                entry["models"] = {**models, "bytes": self.backend.size(models["path"])}
+            entries.append(entry)
+        entries.sort(key=lambda entry: (entry["chunk_index"], entry["frame_index"][0]))
+        manifest = {
+            "schema_version": SCHEMA_VERSION,
+            "kind": "labels",
+            "video_id": video_id,
+            "label_version": label_version,
+            "created_at": _now(),
+            "summary": dict(summary),
+            "num_frames": self._check_unique_frames(entries, f"labels {label_version} of {video_id}"),
+            "shards": entries,
+        }
+        return self._commit(Layout.labels_manifest(video_id, label_version), manifest)
+
+    def _record_version(self, version: str, config: Mapping[str, Any]) -> None:
+        """The version's config, created once; a different config under the same hash is refused."""
+        rel = Layout.version_record(version)
+        record = {"schema_version": SCHEMA_VERSION, "label_version": version, "created_at": _now(), "config": dict(config)}
+        self._ensure_marker()
+        data = _json_bytes(record, f"config of label version {version}")
+        if not self.backend.put_once(rel, data):
+            existing = self._manifest(rel)
+            if _json_bytes(existing["config"], "config") != _json_bytes(record["config"], "config"):
+                raise InputError(f"label version {version} already exists with a different config")
+
+    def _version_records(self) -> list[dict]:
+        records = []
+        for entry in self.backend.list_files(Layout.VERSION_RECORDS):
+            name = posixpath.basename(entry.path)
+            if name.endswith(".json") and not is_temp_name(name):
+                record = self._manifest(entry.path)
+                if record is not None:
+                    records.append(record)
+        return sorted(records, key=lambda record: (record["created_at"], record["label_version"]))
+
+    def _labelled_videos(self, version: str) -> set[str]:
+        prefix = f"{Layout.LABEL_MANIFESTS}/{check_label_version(version)}"
+        names = [posixpath.basename(entry.path) for entry in self.backend.list_files(prefix)]
+        return {name[: -len(".json")] for name in names if name.endswith(".json") and not is_temp_name(name)}
+
+    def label_versions(self, complete_only: bool = True) -> list[str]:
+        """Versions oldest first; complete = labels committed for every video with frames."""
+        videos = set(self.videos())
+        versions = [record["label_version"] for record in self._version_records()]
+        if not complete_only:
+            return versions
+        return [version for version in versions if videos and videos <= self._labelled_videos(version)]
+
+    def latest_version(self) -> str | None:
+        versions = self.label_versions()
+        return versions[-1] if versions else None
+
+    def _resolve_version(self, version: str | None) -> str:
+        if version is not None:
+            check_label_version(version)
+            if self._manifest(Layout.version_record(version)) is None:
+                raise InputError(f"no label version {version} in store {self.uri}")
+            return version
+        latest = self.latest_version()
+        if latest is None:
+            partial = self.label_versions(complete_only=False)
+            hint = f" (partial: {', '.join(partial)}; pass a version)" if partial else ""
+            raise InputError(f"no complete label version in store {self.uri}{hint}")
+        return latest
+
+    def labels(self, version: str | None = None) -> pa.Table:
+        """One row per labelled frame of every video at `version` (default: latest complete)."""
+        version = self._resolve_version(version)
+        columns: dict[str, list] = {name: [] for name in ("video_id", *LABEL_INDEX_COLUMNS, "has_mask")}
+        for video_id in sorted(self._labelled_videos(version)):
+            for entry in self._labels_manifest(video_id, version)["shards"]:
+                columns["video_id"] += [video_id] * entry["num_rows"]
+                for name in (*LABEL_INDEX_COLUMNS, "has_mask"):
+                    columns[name] += entry[name]
+        types = {"video_id": pa.string(), "frame_index": pa.int64(), "timestamp_s": pa.float64(), "status": pa.string(),
+                 "reason": pa.string(), "camera_height": pa.float64(), "model_id": pa.int64(), "has_mask": pa.bool_()}
+        table = pa.table({name: pa.array(values, types[name]) for name, values in columns.items()})
+        return table.sort_by([("video_id", "ascending"), ("frame_index", "ascending")])
+
+    def read_mask(self, video_id: str, version: str, frame_index: int) -> bytes | None:
+        """PNG bytes of a frame's mask, None when the frame has a label but no mask."""
+        manifest_rel = Layout.labels_manifest(video_id, version)
+        location = self._locate(manifest_rel, self._labels_manifest(video_id, version)).get(int(frame_index))
+        if location is None:
+            raise InputError(f"labels {version} of {video_id} have no frame {frame_index}")
+        cell = self._read_cell(location.shard, location.row_group, location.row, "mask")
+        return None if cell is None else cell["bytes"]
+
+    def label_rows(self, video_id: str, version: str) -> pa.Table:
+        """Every label column but the mask bytes, for one video (reads the shards' small columns)."""
+        manifest = self._labels_manifest(video_id, version)
+        columns = [name for name in ("frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id", "extra")]
+        tables = []
+        for entry in manifest["shards"]:
+            with self._lock:
+                tables.append(self._parquet(entry["path"]).read(columns=columns))
+        return pa.concat_tables(tables).sort_by("frame_index")
+
+    def label_summary(self, video_id: str, version: str) -> dict:
+        return dict(self._labels_manifest(video_id, version)["summary"])
+
+    def label_config(self, version: str) -> dict:
+        check_label_version(version)
+        record = self._manifest(Layout.version_record(version))
+        if record is None:
+            raise InputError(f"no label version {version} in store {self.uri}")
+        return dict(record["config"])
+
+    def models(self, video_id: str, version: str) -> dict[str, dict[str, bytes]]:
+        """COLMAP model files per model name, e.g. {"0": {"cameras.bin": ..., ...}}."""
+        result: dict[str, dict[str, bytes]] = {}
+        for entry in self._labels_manifest(video_id, version)["shards"]:
+            if not entry.get("models"):
+                continue
+            with self._lock:
+                table = self._parquet(entry["models"]["path"]).read(columns=["model_name", "filename", "data"])
+            for name, filename, data in zip(*(table.column(i).to_pylist() for i in range(3))):
+                result.setdefault(name, {})[filename] = data
+        return result
+
+    # ---------------------------------------------------------------- maintenance and readers
+
+    def export(self, out_dir: str | os.PathLike, version: str | None = None) -> list[str]:
+        from storage.maintenance import export  # noqa: PLC0415
+
+        return export(self, os.fspath(out_dir), self._resolve_version(version))
+
+    def info(self) -> dict:
+        from storage.maintenance import info  # noqa: PLC0415
+
+        return info(self)
+
+    def verify(self) -> list[str]:
+        from storage.maintenance import verify  # noqa: PLC0415
+
+        return verify(self)
+
+    def gc(self, older_than_s: float = GC_GRACE_S) -> list[str]:
+        """Remove temp files and unreferenced shards older than `older_than_s` (protects live writers)."""
+        from storage.maintenance import gc  # noqa: PLC0415
+
+        return gc(self, older_than_s)
+
+    def torch_dataset(self, version: str | None = None, videos: Iterable[str] | None = None,
+                      statuses: Iterable[str] | None = ("ok",)):
+        """Map-style torch Dataset of (RGB uint8 HxWx3, mask uint8 HxW 0/255, meta)."""
+        from storage.dataset import LabelledFrames  # noqa: PLC0415
+
+        return LabelledFrames.from_store(self, self._resolve_version(version), videos, statuses)

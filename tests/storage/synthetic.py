@@ -1,0 +1,114 @@
+"""Tiny synthetic videos for store tests; also a writer process for crash/concurrency tests.
+
+    python -m tests.storage.synthetic STORE_URI NAME [NAME ...]   # writes each video, then "done"
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+import storage
+
+VERSION = "v1-test"
+CONFIG = {"mask_width": 1.5, "window": 50}
+
+
+@dataclass(frozen=True)
+class SyntheticVideo:
+    name: str
+    chunks: int = 3
+    frames_per_chunk: int = 5
+    height: int = 12
+    width: int = 16
+
+    @property
+    def video_id(self) -> str:
+        return storage.video_id_from_digest(hashlib.sha256(self.name.encode()).hexdigest(), self.name)
+
+    @property
+    def num_frames(self) -> int:
+        return self.chunks * self.frames_per_chunk
+
+    def frame_indices(self, chunk: int) -> range:
+        return range(chunk * self.frames_per_chunk, (chunk + 1) * self.frames_per_chunk)
+
+    def image(self, frame_index: int) -> np.ndarray:
+        """Deterministic RGB content, distinct per video and frame."""
+        seed = int(hashlib.sha256(f"{self.name}/{frame_index}".encode()).hexdigest()[:8], 16)
+        return np.random.default_rng(seed).integers(0, 256, (self.height, self.width, 3), dtype=np.uint8)
+
+    def mask(self, frame_index: int) -> np.ndarray:
+        mask = np.zeros((self.height, self.width), np.uint8)
+        mask[self.height // 2 :, : 1 + frame_index % self.width] = 255
+        return mask
+
+    def status(self, frame_index: int) -> str:
+        return "null" if frame_index % 4 == 3 else "ok"
+
+
+def png(array: np.ndarray) -> bytes:
+    """PNG bytes of an RGB (HxWx3) or grey (HxW) array."""
+    if array.ndim == 3:
+        array = cv2.cvtColor(array, cv2.COLOR_RGB2BGR)
+    return cv2.imencode(".png", array)[1].tobytes()
+
+
+def frame_rows(video: SyntheticVideo, chunk: int) -> list[dict]:
+    return [{"frame_index": i, "timestamp_s": i / 10, "image_png": png(video.image(i))} for i in video.frame_indices(chunk)]
+
+
+def label_rows(video: SyntheticVideo, chunk: int) -> list[dict]:
+    rows = []
+    for i in video.frame_indices(chunk):
+        ok = video.status(i) == "ok"
+        rows.append(
+            {
+                "frame_index": i,
+                "timestamp_s": i / 10,
+                "status": video.status(i),
+                "reason": "" if ok else "no trajectory",
+                "camera_height": 1.4 + chunk / 10 if ok else None,
+                "model_id": chunk,
+                "mask_png": png(video.mask(i)) if ok else None,
+                "extra": {"chunk": chunk},
+            }
+        )
+    return rows
+
+
+def model_files(chunk: int) -> dict[str, dict[str, bytes]]:
+    return {str(chunk): {name: f"{name}:{chunk}".encode() for name in ("cameras.bin", "images.bin", "points3D.bin")}}
+
+
+def write_video(store, video: SyntheticVideo, version: str = VERSION) -> None:
+    """What the labeling pipeline does per video, skipping whatever is already committed."""
+    if not store.has_frames(video.video_id):
+        uris = [store.write_frame_chunk(video.video_id, chunk, frame_rows(video, chunk)) for chunk in range(video.chunks)]
+        meta = {"source_name": video.name, "fps": 10.0, "width": video.width, "height": video.height,
+                "num_frames": video.num_frames}
+        store.commit_frames(video.video_id, meta, uris)
+    if not store.has_labels(video.video_id, version):
+        uris = [
+            store.write_label_chunk(video.video_id, version, chunk, label_rows(video, chunk), model_files(chunk))
+            for chunk in range(video.chunks)
+        ]
+        summary = {"frames": video.num_frames, "ok": sum(video.status(i) == "ok" for i in range(video.num_frames))}
+        store.commit_labels(video.video_id, version, CONFIG, summary, uris)
+
+
+def main(argv: list[str]) -> int:
+    store = storage.open_store(argv[0])
+    print("ready", flush=True)
+    for name in argv[1:]:
+        write_video(store, SyntheticVideo(name))
+    print("done", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,53 @@
+"""S3 specifics against a real moto server: create-once manifests (If-None-Match) and races."""
+
+from __future__ import annotations
+
+import json
+
+import storage
+from tests.storage.conftest import BUCKET, s3_options
+from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, label_rows, write_video
+
+
+def test_put_once_is_enforced_by_the_server(s3_endpoint):
+    """The second conditional PUT gets 412 from the server: nothing client-side decides."""
+    store = storage.open_store(f"s3://{BUCKET}/put-once", s3_options(s3_endpoint))
+    assert store.backend.put_once("manifests/x.json", b"first")
+    assert not store.backend.put_once("manifests/x.json", b"second")
+    assert store.backend.get("manifests/x.json") == b"first"
+    import boto3
+
+    client = boto3.client("s3", endpoint_url=s3_endpoint, region_name="us-east-1",
+                          aws_access_key_id="testing", aws_secret_access_key="testing")
+    try:
+        client.put_object(Bucket=BUCKET, Key="put-once/manifests/x.json", Body=b"third", IfNoneMatch="*")
+        raise AssertionError("server accepted a second create-once PUT")
+    except client.exceptions.ClientError as error:
+        assert error.response["ResponseMetadata"]["HTTPStatusCode"] == 412
+
+
+def test_racing_commits_of_one_video_keep_the_first(s3_endpoint):
+    """Two writers (separate clients) commit the same video with different chunks: one wins whole."""
+    uri = f"s3://{BUCKET}/race/store"
+    first, second = (storage.open_store(uri, s3_options(s3_endpoint)) for _ in range(2))
+    video = SyntheticVideo("race", chunks=2)
+    first_chunks = [first.write_frame_chunk(video.video_id, c, frame_rows(video, c)) for c in range(2)]
+    second_chunks = [second.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))]
+    assert first.commit_frames(video.video_id, {"writer": 1}, first_chunks) == second.commit_frames(
+        video.video_id, {"writer": 2}, second_chunks
+    )
+    reader = storage.open_store(uri, s3_options(s3_endpoint))
+    assert reader.video_meta(video.video_id)["writer"] == 1
+    assert reader.frames(video.video_id).num_rows == video.num_frames
+    assert reader.verify() == []
+
+
+def test_s3_gc_and_labels(s3_endpoint):
+    store = storage.open_store(f"s3://{BUCKET}/gc/store", s3_options(s3_endpoint))
+    video = SyntheticVideo("s3")
+    write_video(store, video)
+    orphan = store.write_label_chunk(video.video_id, VERSION, 9, label_rows(video, 0), {})
+    assert store.gc(older_than_s=0) == [orphan]
+    assert store.verify() == []
+    manifest = json.loads(store.backend.get(f"manifests/labels/{VERSION}/{video.video_id}.json"))
+    assert [shard["chunk_index"] for shard in manifest["shards"]] == [0, 1, 2]
