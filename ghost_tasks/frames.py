@@ -46,11 +46,24 @@ def image_folder_files(folder: Path) -> list[Path]:
     return sorted(path for path in folder.iterdir() if path.suffix.lower() in IMAGE_SUFFIXES)
 
 
+def fitted_size(width: int, height: int, box: tuple[int, int] | None) -> tuple[int, int]:
+    """The size that fits (width, height) inside `box` keeping the aspect ratio.
+
+    Stretching would make pixels non-square, which single-focal camera models (the paper's
+    SIMPLE_RADIAL_FISHEYE among them) cannot represent; 16:9 sources get exactly 1280x720.
+    """
+    if box is None:
+        return width, height
+    scale = min(box[0] / width, box[1] / height)
+    return max(int(round(width * scale)), 1), max(int(round(height * scale)), 1)
+
+
 def _resize(image: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
-    if size is None or (image.shape[1], image.shape[0]) == size:
+    target = fitted_size(image.shape[1], image.shape[0], size)
+    if target == (image.shape[1], image.shape[0]):
         return image
-    shrinking = size[0] < image.shape[1]
-    return cv2.resize(image, size, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
+    shrinking = target[0] < image.shape[1]
+    return cv2.resize(image, target, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
 
 
 def _as_bgr(image: np.ndarray) -> np.ndarray:

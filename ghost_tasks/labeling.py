@@ -18,8 +18,8 @@ from ghost_tasks.config import LabelConfig
 from ghost_tasks.frames import Chunk
 from ghost_tasks.keyframes import select_keyframes
 from ghost_tasks.masks import FutureTrack, future_track, render_trajectory_mask
-from ghost_tasks.qc import FrameStatus, classify_before_mask, classify_mask
-from ghost_tasks.sfm import SfmResult, SparseModel, reconstruct
+from ghost_tasks.qc import classify_before_mask, classify_mask
+from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct
 
 logger = logging.getLogger(__name__)
 
@@ -62,7 +62,12 @@ def label_chunk(
     report(f"sfm on {len(keyframes)} keyframes of {len(frame_indices)} frames")
     image_dir = frame_paths[0].parent
     names = [frame_paths[index - chunk.start].name for index in keyframes]
-    sfm = reconstruct(image_dir, names, work_dir, config.sfm)
+    try:
+        sfm = reconstruct(image_dir, names, work_dir, config.sfm)
+    except SfmFailure as failure:
+        # A chunk SfM cannot reconstruct still gets labels: every frame unregistered, with why.
+        logger.warning("chunk %d: %s", chunk.chunk_index, failure)
+        sfm = SfmResult((), config.sfm.camera_model, (), (str(failure),))
     report("camera height")
     heights = {model.model_id: estimate_camera_height(model, config.height) for model in sfm.models}
     report("masks")
@@ -109,7 +114,3 @@ def _best_track(
         if track is not None and (best[0] is None or track.registered_fraction > best[0].registered_fraction):
             best = (track, model)
     return best
-
-
-def statuses_of(labels: tuple[FrameLabel, ...]) -> list[FrameStatus]:
-    return [FrameStatus(label.frame_index, label.status, label.reason) for label in labels]

@@ -7,7 +7,6 @@ video ends before the horizon does).
 
 from __future__ import annotations
 
-from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,16 +56,16 @@ def classify_mask(frame_index: int, mask: np.ndarray, config: QcConfig) -> Frame
     return FrameStatus(frame_index, "ok", "")
 
 
-def summarize(statuses: list[FrameStatus], heights: dict[int, float | None], notes: list[str]) -> dict:
+def summarize(counts: dict[str, int], heights: dict[str, float | None], notes: list[str]) -> dict:
     """Per-video counts, yield (ok / frames that have a future), heights and model notes."""
-    counts = Counter(status.status for status in statuses)
-    with_future = len(statuses) - counts.get("no_future", 0)
+    frames = sum(counts.values())
+    with_future = frames - counts.get("no_future", 0)
     return {
-        "frames": len(statuses),
+        "frames": frames,
         "counts": {name: counts.get(name, 0) for name in STATUSES},
         "yield": counts.get("ok", 0) / with_future if with_future else 0.0,
         "frames_with_future": with_future,
-        "camera_heights": {str(key): value for key, value in heights.items()},
+        "camera_heights": dict(heights),
         "models": len(heights),
         "notes": list(notes),
     }

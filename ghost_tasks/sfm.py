@@ -27,6 +27,10 @@ from ghost_tasks.errors import GhostError
 logger = logging.getLogger(__name__)
 
 
+class SfmFailure(GhostError):
+    """The footage could not be reconstructed (not a bug, not a bad setting)."""
+
+
 @dataclass(frozen=True)
 class SparseModel:
     """One reconstructed model as plain arrays (pycolmap objects neither pickle nor hash)."""
@@ -77,7 +81,7 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config:
     pycolmap.logging.minloglevel = 0 if logger.isEnabledFor(logging.DEBUG) else 2
     work_dir.mkdir(parents=True, exist_ok=True)
     if len(image_names) < config.min_model_frames:
-        raise GhostError(
+        raise SfmFailure(
             f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}"
         )
     notes: list[str] = []
@@ -87,11 +91,15 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config:
     if config.intrinsics is not None:
         model_name, params, prior = config.camera_model, tuple(config.intrinsics), True
     elif config.camera_model == "auto" or config.mapper == "global":
-        model_name, params, calibration_notes = _self_calibrate(
+        model_name, params, calibration_notes, calibration = _self_calibrate(
             database, image_dir, image_names, work_dir, config
         )
         notes.extend(calibration_notes)
         prior = True
+        if calibration is not None and config.mapper == "incremental":
+            # The calibration pass already covered every frame with this model: reuse it.
+            notes.extend(calibration.notes)
+            return _collect(calibration, model_name, work_dir / "sparse", notes, config)
     else:
         model_name, params, prior = config.camera_model, None, config.camera_model in FISHEYE_MODELS
         if prior:
@@ -276,7 +284,7 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
 
 def _self_calibrate(
     database: Path, image_dir: Path, image_names: list[str], work_dir: Path, config: SfmConfig
-) -> tuple[str, tuple[float, ...], list[str]]:
+) -> tuple[str, tuple[float, ...], list[str], _Attempt | None]:
     """Pick the camera model (and a focal prior) from a short pass over the first frames.
 
     SIMPLE_RADIAL needs no focal prior, so it runs first and its refined focal becomes the
@@ -323,7 +331,7 @@ def _self_calibrate(
         )
         logger.info(notes[-1])
     if not results:
-        raise GhostError(
+        raise SfmFailure(
             f"self-calibration failed: no camera model ({', '.join(candidates)}) reconstructed "
             f"the first {len(subset)} frames"
         )
@@ -332,7 +340,8 @@ def _self_calibrate(
     model_name, params, attempt = min(eligible, key=lambda result: result[2].reprojection_error)
     notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
     logger.info(notes[-1])
-    return model_name, params, notes
+    covered_all = len(subset) == len(image_names)
+    return model_name, params, notes, attempt if covered_all else None
 
 
 def _camera_size(database: Path) -> tuple[int, int]:

@@ -24,6 +24,7 @@ logger = logging.getLogger(__name__)
 
 EXPORT_COLUMNS = ("frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id")
 DATA_TREES = ("frames/", "labels/", "models/")
+HASH_BLOCK = 1 << 22
 
 
 def _committed(store: "Store") -> list[tuple[str, dict]]:
@@ -90,25 +91,36 @@ def info(store: "Store") -> dict:
 
 
 def _check_shard(store: "Store", rel: str, expected_bytes: int, expected_rows: int | None) -> list[str]:
-    """Problems of one referenced shard: missing, size, checksum (from its name), rows, decoding."""
+    """Problems of one referenced shard: missing, size, checksum (from its name), rows, decoding.
+
+    Streams the file (shards of long chunks can be gigabytes): one pass to hash, then one row
+    group at a time to decode.
+    """
     uri = store.backend.uri_of(rel)
     try:
-        data = store.backend.get(rel)
+        reader = store.backend.open_read(rel)
     except FileNotFoundError:
         return [f"missing shard {uri}"]
     problems = []
-    if len(data) != expected_bytes:
-        problems.append(f"{uri}: {len(data)} bytes, manifest says {expected_bytes}")
-    match = SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
-    digest = hashlib.sha256(data).hexdigest()[:SHARD_DIGEST_CHARS]
-    if match is None or match["digest"] != digest:
-        problems.append(f"{uri}: checksum mismatch (content sha256 {digest}...)")
-    try:
-        table = pq.read_table(io.BytesIO(data))
-    except (pa.ArrowInvalid, OSError) as error:
-        return problems + [f"{uri}: unreadable parquet: {error}"]
-    if expected_rows is not None and table.num_rows != expected_rows:
-        problems.append(f"{uri}: {table.num_rows} rows, manifest says {expected_rows}")
+    with reader:
+        digest, size = hashlib.sha256(), 0
+        for block in iter(lambda: reader.read(HASH_BLOCK), b""):
+            digest.update(block)
+            size += len(block)
+        if size != expected_bytes:
+            problems.append(f"{uri}: {size} bytes, manifest says {expected_bytes}")
+        match = SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
+        hexdigest = digest.hexdigest()[:SHARD_DIGEST_CHARS]
+        if match is None or match["digest"] != hexdigest:
+            problems.append(f"{uri}: checksum mismatch (content sha256 {hexdigest}...)")
+        reader.seek(0)
+        try:
+            parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"))
+            rows = sum(parquet_file.read_row_group(group).num_rows for group in range(parquet_file.num_row_groups))
+        except (pa.ArrowInvalid, OSError) as error:
+            return problems + [f"{uri}: unreadable parquet: {error}"]
+    if expected_rows is not None and rows != expected_rows:
+        problems.append(f"{uri}: {rows} rows, manifest says {expected_rows}")
     return problems
 
 

@@ -41,7 +41,9 @@ from storage.shards import LABEL_INDEX_COLUMNS, ShardConfig, ShardFooter, encode
 
 logger = logging.getLogger(__name__)
 
-OPEN_READERS = 64  # parquet footers kept per process; a footer is ~1 KB per row
+OPEN_READERS = 64
+# A shard is encoded in memory before it is stored; past this size, callers should split chunks.
+LARGE_SHARD_BYTES = 1 << 31  # parquet footers kept per process; a footer is ~1 KB per row
 
 
 def open_store(uri: str | os.PathLike | None = None, storage_options: Mapping[str, Any] | None = None,
@@ -172,7 +174,9 @@ class Store:
                 return parquet_file
             try:
                 reader = self.backend.open_read(rel)
-                parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), pre_buffer=False)
+                # On object stores, coalesce a row group's column chunks into one ranged GET.
+                remote = not isinstance(self.backend, LocalBackend)
+                parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), pre_buffer=remote)
             except FileNotFoundError:
                 raise InputError(f"missing shard {self.backend.uri_of(rel)}") from None
             except (pa.ArrowInvalid, OSError) as error:
@@ -204,6 +208,9 @@ class Store:
     def _put_shard(self, directory: str, chunk_index: int, encoded) -> str:
         rel = f"{directory}/{shard_name(chunk_index, encoded.digest)}"
         self._ensure_marker()
+        if len(encoded.data) > LARGE_SHARD_BYTES:
+            logger.warning("shard %s is %.1f GiB: write fewer frames per chunk to bound writer memory",
+                           rel, len(encoded.data) / 2**30)
         self.backend.put(rel, encoded.data)
         logger.debug("staged %s (%d rows, %d bytes)", rel, len(encoded.index.get("frame_index", [])), len(encoded.data))
         return rel

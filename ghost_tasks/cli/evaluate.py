@@ -4,10 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 from pathlib import Path
-
-log = logging.getLogger(__name__)
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
@@ -16,6 +13,9 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--split", default="val", help="split folder under ROOT (default %(default)s)")
     parser.add_argument("--size", default=None, metavar="WxH",
                         help="render ground truth at this size (camera intrinsics rescaled)")
+    parser.add_argument("--data-dict", type=Path, default=None, metavar="JSON",
+                        help="split list limiting the frames (default: ROOT/data_dict_subset_B.json "
+                        "when present, else every segment of the split)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -62,7 +62,7 @@ def run_eval_gt(args: argparse.Namespace) -> int:
     from ghost_tasks.evaluate import GroundTruthExportConfig, export_ground_truth
 
     result = export_ground_truth(
-        GroundTruthExportConfig(args.openlanev2, args.out, _size(args), _ground_truth_config(args))
+        GroundTruthExportConfig(args.openlanev2, args.out, _size(args), args.data_dict, _ground_truth_config(args))
     )
     print(f"{result.frames} masks, {result.skipped} frames skipped -> {result.index_path}")
     return 0
@@ -79,6 +79,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
             json_path=args.json,
             report_dir=args.report,
             size=_size(args),
+            data_dict=args.data_dict,
             device=args.device,
             ground_truth=_ground_truth_config(args),
         )

@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--encoder-weights", default=None, metavar="FILE", help="ImageNet encoder weights file (default: HF / torch hub cache)")
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR/last.pt")
     p.add_argument("--batch-size", type=int, default=defaults.batch_size, help="(default %(default)s)")
-    p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: min(8, cpus-1) on CUDA, 0 on CPU)")
+    p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: min(16, cpus-1) on CUDA, 0 on CPU)")
     p.add_argument("--max-steps", type=int, default=None, help="cap train and val batches per epoch (smoke runs)")
     p.set_defaults(func=run_train)
 

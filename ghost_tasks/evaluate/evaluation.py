@@ -10,12 +10,13 @@ import heapq
 import itertools
 import logging
 from collections import Counter, deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from ghost_tasks.camera import Camera
 from ghost_tasks.errors import GhostError, InputError
 from ghost_tasks.evaluate import openlanev2, report
 from ghost_tasks.evaluate.ground_truth import (
@@ -41,6 +42,7 @@ class GroundTruthExportConfig:
     openlanev2_root: Path
     out_dir: Path
     size: tuple[int, int] | None = None  # (W, H) to render at; None: the camera's own size
+    data_dict: Path | None = None  # split list; None: ROOT/data_dict_subset_B.json if present, else all
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
 
 
@@ -61,6 +63,7 @@ class EvalConfig:
     json_path: Path | None = None
     report_dir: Path | None = None  # report.md, per_frame.csv, best/worst overlays
     size: tuple[int, int] | None = None  # (W, H) for ground truth; None: each prediction's size
+    data_dict: Path | None = None  # split list; None: ROOT/data_dict_subset_B.json if present, else all
     device: str = "auto"  # model device for --checkpoint: auto | cpu | cuda
     ground_truth: GroundTruthConfig = field(default_factory=GroundTruthConfig)
     both_empty_score: float = BOTH_EMPTY_SCORE  # nothing reachable and nothing predicted: right
@@ -98,9 +101,9 @@ class EvalResult:
     overlay_paths: tuple[Path, ...]
 
 
-def _usable(root: Path, config: GroundTruthConfig, skipped: Counter) -> Iterator[FrameReachability]:
+def _usable(config: EvalConfig, skipped: Counter) -> Iterator[FrameReachability]:
     """Frames with ground truth; the others are tallied by reason."""
-    for reachability in iter_reachability(root, config):
+    for reachability in iter_reachability(config.openlanev2_root, config.ground_truth, config.data_dict):
         if reachability.skip_reason is not None:
             skipped[reachability.skip_reason] += 1
             continue
@@ -124,7 +127,7 @@ def export_ground_truth(config: GroundTruthExportConfig) -> GroundTruthExport:
     skipped: Counter = Counter()
     skipped_frames: list[dict] = []
     rows: list[dict] = []
-    for reachability in iter_reachability(config.openlanev2_root, config.ground_truth):
+    for reachability in iter_reachability(config.openlanev2_root, config.ground_truth, config.data_dict):
         frame = reachability.frame
         if reachability.skip_reason is not None:
             skipped[reachability.skip_reason] += 1
@@ -162,7 +165,7 @@ def _predictions_from_dir(
     assert config.predictions_dir is not None
     if not config.predictions_dir.is_dir():
         raise InputError(f"{config.predictions_dir}: predictions folder not found")
-    for reachability in _usable(config.openlanev2_root, config.ground_truth, skipped):
+    for reachability in _usable(config, skipped):
         path = config.predictions_dir / f"{reachability.frame.timestamp}.png"
         if not path.is_file():
             yield reachability, None
@@ -179,7 +182,7 @@ def _predictions_from_checkpoint(
     pending: deque[FrameReachability] = deque()
 
     def images() -> Iterator[np.ndarray]:
-        for reachability in _usable(config.openlanev2_root, config.ground_truth, skipped):
+        for reachability in _usable(config, skipped):
             pending.append(reachability)
             yield openlanev2.read_rgb(config.openlanev2_root, reachability.frame)
 
@@ -192,29 +195,28 @@ class _ExampleKeeper:
 
     def __init__(self, count: int) -> None:
         self.count = count
-        self._best: list[tuple[float, int, report.Example]] = []
-        self._worst: list[tuple[float, int, report.Example]] = []
+        self._heaps: dict[str, list[tuple[float, int, report.Example, openlanev2.Frame]]] = {"best": [], "worst": []}
         self._order = itertools.count()
 
-    def offer(self, score: float, make_example) -> None:
-        if self.count <= 0:
-            return
-        for heap, key in ((self._best, score), (self._worst, -score)):
-            if len(heap) < self.count or key > heap[0][0]:
-                entry = (key, next(self._order), make_example())
-                if len(heap) < self.count:
-                    heapq.heappush(heap, entry)
-                else:
-                    heapq.heapreplace(heap, entry)
+    def offer(self, score: float, frame: openlanev2.Frame, make_example: Callable[[], report.Example]) -> None:
+        """Keep the frame if it ranks; `make_example` builds the (copied) masks only then."""
+        for name, key in (("best", score), ("worst", -score)):
+            heap = self._heaps[name]
+            if self.count <= 0 or (len(heap) == self.count and key <= heap[0][0]):
+                continue
+            entry = (key, next(self._order), make_example(), frame)
+            if len(heap) < self.count:
+                heapq.heappush(heap, entry)
+            else:
+                heapq.heapreplace(heap, entry)
 
-    def best(self) -> list[report.Example]:
-        return [entry[2] for entry in sorted(self._best, key=lambda e: (-e[0], e[1]))]
+    def ranked(self, name: str, root: Path) -> list[report.Example]:
+        """Best first (or worst first), with the camera image behind each when it is on disk."""
+        entries = sorted(self._heaps[name], key=lambda entry: (-entry[0], entry[1]))
+        return [_with_photo(root, example, frame) for _, _, example, frame in entries]
 
-    def worst(self) -> list[report.Example]:
-        return [entry[2] for entry in sorted(self._worst, key=lambda e: (-e[0], e[1]))]
 
-
-def _ground_truth_camera(config: EvalConfig, frame: openlanev2.Frame, probabilities: np.ndarray):
+def _ground_truth_camera(config: EvalConfig, frame: openlanev2.Frame, probabilities: np.ndarray) -> Camera:
     prediction_size = (probabilities.shape[1], probabilities.shape[0])
     if config.size is not None and config.size != prediction_size:
         raise InputError(
@@ -225,65 +227,66 @@ def _ground_truth_camera(config: EvalConfig, frame: openlanev2.Frame, probabilit
 
 
 def _with_photo(root: Path, example: report.Example, frame: openlanev2.Frame) -> report.Example:
-    try:
-        image = openlanev2.read_rgb(root, frame)
-    except InputError:
-        image = None
-    return replace(example, image=image)
+    if not (root / frame.image_path).is_file():
+        return example
+    return replace(example, image=openlanev2.read_rgb(root, frame))
+
+
+@dataclass
+class _Tally:
+    scores: list[FrameScore] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    empty_ground_truth: int = 0
+    skipped: Counter = field(default_factory=Counter)
+
+
+def _score_frames(config: EvalConfig, tally: _Tally, keeper: _ExampleKeeper) -> None:
+    stream = (
+        _predictions_from_dir(config, tally.skipped)
+        if config.predictions_dir is not None
+        else _predictions_from_checkpoint(config, tally.skipped)
+    )
+    for reachability, probabilities in stream:
+        frame = reachability.frame
+        if probabilities is None:
+            tally.missing.append(frame.timestamp)
+            continue
+        mask = render_mask(reachability, _ground_truth_camera(config, frame, probabilities), config.ground_truth.masks)
+        tally.empty_ground_truth += int(not mask.any())
+        score = soft_iou(binary_from_mask(mask), probabilities, config.both_empty_score)
+        tally.scores.append(
+            FrameScore(frame.segment, frame.timestamp, reachability.lane_count, reachability.speed, reachability.budget, score)
+        )
+        keeper.offer(
+            score,
+            frame,
+            lambda: report.Example(
+                frame.timestamp, frame.segment, score, reachability.lane_count, mask,
+                np.round(np.clip(probabilities, 0.0, 1.0) * 255).astype(np.uint8), None,
+            ),
+        )
+    if tally.missing:
+        log.warning("%d frames have no prediction (first: %s); they are not scored", len(tally.missing), tally.missing[0])
 
 
 def evaluate(config: EvalConfig) -> EvalResult:
     """Soft IoU of predictions against OpenLaneV2 reachability ground truth, overall and multi-lane."""
     gt_config = config.ground_truth
-    skipped: Counter = Counter()
-    stream = (
-        _predictions_from_dir(config, skipped)
-        if config.predictions_dir is not None
-        else _predictions_from_checkpoint(config, skipped)
-    )
-    scores: list[FrameScore] = []
-    missing: list[str] = []
-    empty_ground_truth = 0
+    tally = _Tally()
     keeper = _ExampleKeeper(config.report_examples)
-    frames_by_timestamp: dict[str, openlanev2.Frame] = {}
-    for reachability, probabilities in stream:
-        frame = reachability.frame
-        if probabilities is None:
-            missing.append(frame.timestamp)
-            continue
-        camera = _ground_truth_camera(config, frame, probabilities)
-        mask = render_mask(reachability, camera, gt_config.masks)
-        empty_ground_truth += int(not mask.any())
-        score = soft_iou(binary_from_mask(mask), probabilities, config.both_empty_score)
-        scores.append(
-            FrameScore(
-                frame.segment, frame.timestamp, reachability.lane_count, reachability.speed,
-                reachability.budget, score,
-            )
-        )
-
-        def make_example(mask=mask, probabilities=probabilities, frame=frame, reachability=reachability, score=score):
-            frames_by_timestamp[frame.timestamp] = frame
-            return report.Example(
-                frame.timestamp, frame.segment, score, reachability.lane_count, mask,
-                np.round(np.clip(probabilities, 0.0, 1.0) * 255).astype(np.uint8), None,
-            )
-
-        keeper.offer(score, make_example)
-    if missing:
-        log.warning("%d frames have no prediction (first: %s); they are not scored", len(missing), missing[0])
-
+    _score_frames(config, tally, keeper)
+    scores = tally.scores
     multilane = [s for s in scores if s.lane_count >= gt_config.multilane_min_lanes]
     summary = {
         "soft_iou": mean_or_none(s.soft_iou for s in scores),
         "soft_iou_multilane": mean_or_none(s.soft_iou for s in multilane),
         "frames": len(scores),
         "frames_multilane": len(multilane),
-        "skipped": sum(skipped.values()),
-        "skipped_by_reason": dict(skipped),
-        "missing_predictions": len(missing),
-        "missing_prediction_timestamps": missing,
-        "frames_empty_ground_truth": empty_ground_truth,
+        "skipped": sum(tally.skipped.values()),
+        "skipped_by_reason": dict(tally.skipped),
+        "missing_predictions": len(tally.missing),
+        "missing_prediction_timestamps": tally.missing,
+        "frames_empty_ground_truth": tally.empty_ground_truth,
         "both_empty_score": config.both_empty_score,
         "multilane_min_lanes": gt_config.multilane_min_lanes,
         "split": gt_config.split,
@@ -298,8 +301,8 @@ def evaluate(config: EvalConfig) -> EvalResult:
         report.write_json(config.json_path, summary)
     report_path, overlay_paths = None, []
     if config.report_dir is not None:
-        best = [_with_photo(config.openlanev2_root, e, frames_by_timestamp[e.timestamp]) for e in keeper.best()]
-        worst = [_with_photo(config.openlanev2_root, e, frames_by_timestamp[e.timestamp]) for e in keeper.worst()]
+        best = keeper.ranked("best", config.openlanev2_root)
+        worst = keeper.ranked("worst", config.openlanev2_root)
         overlay_paths = report.write_overlays(config.report_dir, best, worst)
         report_path = config.report_dir / "report.md"
         report.write_markdown(report_path, summary, best, worst)
@@ -310,9 +313,9 @@ def evaluate(config: EvalConfig) -> EvalResult:
         frames=len(scores),
         frames_multilane=len(multilane),
         skipped=summary["skipped"],
-        skipped_by_reason=dict(skipped),
-        missing_predictions=len(missing),
-        frames_empty_ground_truth=empty_ground_truth,
+        skipped_by_reason=dict(tally.skipped),
+        missing_predictions=len(tally.missing),
+        frames_empty_ground_truth=tally.empty_ground_truth,
         per_frame=tuple(scores),
         summary=summary,
         json_path=config.json_path,

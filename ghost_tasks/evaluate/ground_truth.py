@@ -82,13 +82,16 @@ def segment_reachability(
             results.append(FrameReachability(frame, SKIP_NO_LANES, speed, budget))
             continue
         reached = reachable_lanes(centerlines, frame.topology, ego, budget)
+        log.debug("%s: %.2f m/s, %d lanes reachable", frame.timestamp, speed, len(reached))
         results.append(FrameReachability(frame, None, speed, budget, ego, tuple(reached)))
     return results
 
 
-def iter_reachability(root: Path, config: GroundTruthConfig) -> Iterator[FrameReachability]:
+def iter_reachability(
+    root: Path, config: GroundTruthConfig, data_dict: Path | None = None
+) -> Iterator[FrameReachability]:
     """Every frame of the split in segment and time order, usable or skipped."""
-    for frames in openlanev2.iter_segments(root, config.split, config.camera_name):
+    for frames in openlanev2.iter_segments(root, config.split, config.camera_name, data_dict):
         yield from segment_reachability(frames, config)
 
 

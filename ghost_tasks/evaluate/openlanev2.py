@@ -30,6 +30,8 @@ FRONT_CAMERA = "CAM_FRONT"  # subset B (nuScenes); subset A calls it ring_front_
 DEFAULT_IMAGE_SIZE = (1600, 900)
 # Subset B frame ids are nuScenes timestamps in microseconds (subset A: nanoseconds).
 TIMESTAMP_SECONDS_SUBSET_B = 1e-6
+# The official root carries the subset's split list beside the split folders.
+SUBSET_B_DATA_DICT = "data_dict_subset_B.json"
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,9 @@ def read_frame(path: Path, split: str, segment: str, camera_name: str = FRONT_CA
         raise InputError(f"{path}: file not found") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise InputError(f"{path}: not readable JSON ({error})") from None
+    cameras = data.get("sensor", {}) if isinstance(data, dict) else {}
+    if isinstance(cameras, dict) and cameras and camera_name not in cameras:
+        raise InputError(f"{path}: no camera {camera_name!r} (has {', '.join(sorted(cameras))})")
     try:
         pose = data["pose"]
         sensor = data["sensor"][camera_name]
@@ -118,12 +123,12 @@ def read_frame(path: Path, split: str, segment: str, camera_name: str = FRONT_CA
                     f"{path}: lane_centerline[{index}] points must be (n>=2, 3), got {points.shape}"
                 )
             lanes.append(Lane(str(lane.get("id", index)), points))
+        count = len(lanes)
+        topology = np.asarray(raw_topology, dtype=float).reshape(-1) if count else np.zeros(0)
     except KeyError as error:
         raise InputError(f"{path}: missing key {error} (camera {camera_name!r})") from None
-    except (TypeError, ValueError) as error:
+    except (AttributeError, TypeError, ValueError) as error:
         raise InputError(f"{path}: malformed field ({error})") from None
-    count = len(lanes)
-    topology = np.asarray(raw_topology, dtype=float).reshape(-1) if count else np.zeros(0)
     if topology.size != count * count:
         raise InputError(f"{path}: topology_lclc must be {count}x{count} for {count} centerlines")
     if abs(float(np.linalg.det(camera_rotation)) - 1.0) > 1e-3:
@@ -143,26 +148,62 @@ def read_frame(path: Path, split: str, segment: str, camera_name: str = FRONT_CA
     )
 
 
-def segment_info_files(root: Path, split: str) -> dict[str, list[Path]]:
-    """`{segment: info JSONs sorted by timestamp}` under ROOT/split/*/info/ (`-ls.json` skipped)."""
+def _listed_files(root: Path, split: str, data_dict: Path) -> dict[str, list[Path]]:
+    """The split's frames as a `data_dict_*.json` lists them: {split: {segment: [name.json]}}."""
+    try:
+        listing = json.loads(data_dict.read_text())
+        segments = listing[split]
+        return {
+            str(segment): [root / split / str(segment) / "info" / str(name) for name in names]
+            for segment, names in segments.items()
+        }
+    except FileNotFoundError:
+        raise InputError(f"{data_dict}: split list not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise InputError(f"{data_dict}: not readable JSON ({error})") from None
+    except KeyError:
+        raise InputError(f"{data_dict}: no split {split!r} in the split list") from None
+    except (AttributeError, TypeError):
+        raise InputError(f"{data_dict}: expected {{split: {{segment: [timestamp.json, ...]}}}}") from None
+
+
+def _walked_files(root: Path, split: str) -> dict[str, list[Path]]:
+    return {
+        info_dir.parent.name: [p for p in info_dir.glob("*.json") if p.stem.isdigit()]
+        for info_dir in sorted((root / split).glob("*/info"))
+    }
+
+
+def segment_info_files(root: Path, split: str, data_dict: Path | None = None) -> dict[str, list[Path]]:
+    """`{segment: info JSONs sorted by timestamp}` for one split.
+
+    Frames come from the split list (`data_dict`, or ROOT/data_dict_subset_B.json when it
+    exists), because one OpenLaneV2 root can hold subset A segments too; without a list,
+    every ROOT/split/*/info/<digits>.json (the `-ls.json` bucket files are not frames).
+    """
     split_dir = root / split
     if not split_dir.is_dir():
         raise InputError(f"{split_dir}: no such split folder under the OpenLaneV2 root")
-    segments: dict[str, list[Path]] = {}
-    for info_dir in sorted(split_dir.glob("*/info")):
-        files = [p for p in info_dir.glob("*.json") if p.stem.isdigit()]
-        if files:
-            segments[info_dir.parent.name] = sorted(files, key=lambda p: int(p.stem))
+    if data_dict is None and (root / SUBSET_B_DATA_DICT).is_file():
+        data_dict = root / SUBSET_B_DATA_DICT
+    if data_dict is not None:
+        log.info("frames of split %s from %s", split, data_dict)
+        listed = _listed_files(root, split, data_dict)
+    else:
+        listed = _walked_files(root, split)
+    segments = {
+        segment: sorted(files, key=lambda p: int(p.stem)) for segment, files in sorted(listed.items()) if files
+    }
     if not segments:
         raise InputError(f"{split_dir}: no [segment]/info/[timestamp].json files found")
     return segments
 
 
 def iter_segments(
-    root: Path, split: str, camera_name: str = FRONT_CAMERA
+    root: Path, split: str, camera_name: str = FRONT_CAMERA, data_dict: Path | None = None
 ) -> Iterator[list[Frame]]:
     """Each segment's frames in time order; a segment is the unit that future poses need."""
-    for segment, files in segment_info_files(root, split).items():
+    for segment, files in segment_info_files(root, split, data_dict).items():
         log.debug("segment %s: %d frames", segment, len(files))
         yield [read_frame(path, split, segment, camera_name) for path in files]
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,17 @@ def save_checkpoint(path: Path, **content: Any) -> None:
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     torch.save({"format": FORMAT, **content}, tmp)
     os.replace(tmp, path)
+
+
+def copy_checkpoint(source: Path, target: Path) -> None:
+    """Make `target` the same file as `source` (a hard link when the disk allows: no second write)."""
+    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(source, tmp)
+    except OSError:
+        shutil.copyfile(source, tmp)
+    os.replace(tmp, target)
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:

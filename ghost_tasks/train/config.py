@@ -21,12 +21,12 @@ class TrainConfig:
     lr: float = 3e-4  # paper, Pre-training: Adam, 3e-4 (Finetuning: 1e-5)
     size: tuple[int, int] = (1280, 704)  # paper, Pre-training: 704x1280 (width, height here), sides divisible by 32
     batch_size: int = 8  # not in the paper; our choice, fits a 24 GB GPU at 704x1280 in bf16 for UNet-R34
-    workers: int | None = None  # DataLoader processes; None: min(8, cpus - 1) on CUDA, 0 on CPU
+    workers: int | None = None  # DataLoader processes; None: min(16, cpus - 1) on CUDA, 0 on CPU (loop.default_workers)
     device: str = "auto"  # auto: cuda when available, else cpu
     init: str | None = None  # ghost checkpoint to start from (paper, Finetuning: the pre-trained model)
     resume: bool = False  # continue RUN_DIR/last.pt: model, optimiser and epoch count
     val_fraction: float = 0.1  # not in the paper (scooter: 1k of 21k frames held out); share of videos, by hash
-    photometric: float = 0.2  # brightness/contrast/saturation jitter; 0 turns it off; never flips (driving side)
+    photometric: float = 0.2  # not in the paper (issue 5 allows it): brightness/contrast/saturation +-20%; 0 = off; never flips (driving side)
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
     seed: int = 0  # shuffling and jitter
 

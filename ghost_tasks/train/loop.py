@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
-from ghost_tasks.train.checkpoint import load_checkpoint, save_checkpoint
+from ghost_tasks.train.checkpoint import copy_checkpoint, load_checkpoint, save_checkpoint
 from ghost_tasks.train.config import TrainConfig, TrainResult
 from ghost_tasks.train.data import check_size, open_training_data, to_model_input, to_target
 from ghost_tasks.train.loss import LossConfig, asymmetric_loss, soft_iou
@@ -49,6 +49,8 @@ def train(config: TrainConfig, progress: bool = False) -> TrainResult:
     data = open_training_data(_open_store(config.store), version, config.size, config.val_fraction)
 
     cuda = device.type == "cuda"
+    if cuda:
+        torch.backends.cudnn.benchmark = True  # one input size for the whole run: pick the fastest kernels once
     # Finetuning and resuming overwrite every weight, so ImageNet weights would be looked up for nothing.
     model_config = replace(config.model, pretrained=config.model.pretrained and not (resumed or config.init))
     model = build_model(model_config)
@@ -68,7 +70,7 @@ def train(config: TrainConfig, progress: bool = False) -> TrainResult:
         start_epoch, best_val = int(resumed["epoch"]), float(resumed["best_val_loss"])
         logger.info("resuming %s after epoch %d", last_path, start_epoch)
 
-    workers = config.workers if config.workers is not None else (min(8, max(1, (os.cpu_count() or 2) - 1)) if cuda else 0)
+    workers = config.workers if config.workers is not None else default_workers(cuda)
     shuffle = torch.Generator()
     train_loader = make_loader(data.train, config.batch_size, workers, cuda, shuffle=shuffle)
     val_loader = make_loader(data.val, config.batch_size, workers, cuda)
@@ -106,7 +108,7 @@ def train(config: TrainConfig, progress: bool = False) -> TrainResult:
             f.write(json.dumps(last_record) + "\n")
         save_checkpoint(last_path, **content)
         if val_loss <= best_val or not best_path.exists():
-            save_checkpoint(best_path, **content)
+            copy_checkpoint(last_path, best_path)  # last.pt is replaced, not rewritten, so the link holds
 
     if start_epoch >= config.epochs:
         logger.info("%s already holds %d of %d epochs; nothing to do", run_dir, start_epoch, config.epochs)
@@ -134,11 +136,27 @@ def resolve_device(name: str) -> torch.device:
         raise InputError(f"unknown device {name!r}: expected auto, cpu or cuda") from error
 
 
+def default_workers(cuda: bool) -> int:
+    """Loader processes: on a GPU every core but one (measured: one worker decodes and resizes
+    ~19 720p frames/s on a contended core, so 200 images/s needs 10+); on CPU none, since
+    workers would take cores from the model."""
+    return min(16, max(1, (os.cpu_count() or 2) - 1)) if cuda else 0
+
+
+def _single_threaded_worker(_: int) -> None:
+    """One thread per loader process: N workers x N OpenCV/torch threads would thrash the cores."""
+    import cv2
+    import torch
+
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+
+
 def make_loader(dataset: Any, batch_size: int, workers: int, cuda: bool, shuffle: Any = None) -> Any:
     """A DataLoader of uint8 batches; `shuffle` is a torch.Generator for training, None for validation."""
     from torch.utils.data import DataLoader
 
-    extra = {"persistent_workers": True, "prefetch_factor": 4} if workers > 0 else {}
+    extra = {"persistent_workers": True, "prefetch_factor": 4, "worker_init_fn": _single_threaded_worker} if workers > 0 else {}
     return DataLoader(
         dataset,
         batch_size=batch_size,

@@ -14,7 +14,7 @@ from ghost_tasks.cli import main
 from ghost_tasks.errors import InputError
 from ghost_tasks.evaluate import EvalConfig, GroundTruthConfig, evaluate
 from ghost_tasks.evaluate.openlanev2 import read_frame
-from tests.evaluate.conftest import LANE_IDS, SEGMENT, SPLIT, timestamp
+from tests.evaluate.conftest import LANE_IDS, SEGMENT, SPLIT, frame_json, timestamp
 
 USABLE = [timestamp(index) for index in range(11)]
 MULTILANE = USABLE[:7]  # ego on A: the junction (3 successors) is within the 50 m budget
@@ -62,7 +62,7 @@ def test_evaluate_predictions_end_to_end(openlane, tmp_path, capsys):
     assert metrics["soft_iou"] == pytest.approx(9 / 10)
     assert metrics["frames_multilane"] == 7
     assert metrics["soft_iou_multilane"] == pytest.approx(6 / 7)
-    assert json.loads(capsys.readouterr().out)["soft_iou"] == pytest.approx(0.9)
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["soft_iou"] == pytest.approx(0.9)
     overlays = sorted(p.name for p in report_dir.glob("*.png"))
     assert len(overlays) == 6 and f"worst_1_{USABLE[0]}.png" in overlays
     report_text = (report_dir / "report.md").read_text()
@@ -96,19 +96,15 @@ def test_evaluate_checkpoint_runs_the_model_on_the_images(openlane_with_images, 
                    report_dir=tmp_path / "report", json_path=tmp_path / "m.json")
     )
     assert len(seen) == 11 and seen[0] == (str(tmp_path / "best.pt"), "cpu", (450, 800, 3))
-    gt = evaluate(EvalConfig(openlane_with_images.root, predictions_dir=_half_size_gt(openlane_with_images, tmp_path)))
-    for scored, truth in zip(result.per_frame, gt.per_frame):
-        positives = truth.soft_iou  # unused; kept for alignment of frames
-        assert scored.timestamp == truth.timestamp
-    first = cv2.imread(str(tmp_path / "gt_half" / f"{USABLE[0]}.png"), cv2.IMREAD_UNCHANGED) > 0
-    expected = 0.5 * first.sum() / (first.sum() + 0.5 * (~first).sum())
-    assert result.per_frame[0].soft_iou == pytest.approx(expected, rel=1e-6)
+    # Ground truth follows the model's output size (800x450 photos): compare with eval-gt --size.
+    _eval_gt(openlane_with_images, tmp_path / "gt_half", "--size", "800x450")
+    assert [s.timestamp for s in result.per_frame] == USABLE
+    for score in result.per_frame:
+        truth = cv2.imread(str(tmp_path / "gt_half" / f"{score.timestamp}.png"), cv2.IMREAD_UNCHANGED) > 0
+        expected = 0.5 * truth.sum() / (truth.sum() + 0.5 * (~truth).sum())
+        assert score.soft_iou == pytest.approx(expected, rel=1e-6)
+    assert json.loads((tmp_path / "m.json").read_text())["frames"] == 11
     assert len(result.overlay_paths) == 6 and all(p.exists() for p in result.overlay_paths)
-
-
-def _half_size_gt(openlane, tmp_path: Path) -> Path:
-    _eval_gt(openlane, tmp_path / "gt_half", "--size", "800x450")
-    return tmp_path / "gt_half"
 
 
 def test_corrupt_and_missing_inputs_are_one_line_errors(openlane, tmp_path, capsys):
@@ -129,3 +125,22 @@ def test_prediction_of_the_wrong_size_is_refused_with_size(openlane, tmp_path):
     _eval_gt(openlane, tmp_path / "gt")
     with pytest.raises(InputError, match="--size 800x450"):
         evaluate(EvalConfig(openlane.root, predictions_dir=tmp_path / "gt", size=(800, 450)))
+
+
+def test_split_list_keeps_other_subsets_out(openlane, tmp_path, capsys):
+    """Subset A segments share the root; the subset B split list decides which frames count."""
+    other = openlane.root / SPLIT / "10000" / "info"
+    other.mkdir(parents=True)
+    subset_a = frame_json(0)
+    subset_a["sensor"] = {"ring_front_center": subset_a["sensor"]["CAM_FRONT"]}
+    (other / "315970276749927222.json").write_text(json.dumps(subset_a))
+    assert main(["eval-gt", "--openlanev2", str(openlane.root), "--out", str(tmp_path / "a")]) == 2
+    assert "no camera 'CAM_FRONT' (has ring_front_center)" in capsys.readouterr().err
+    listing = {SPLIT: {SEGMENT: [f"{stamp}.json" for stamp in USABLE[:3]]}}
+    (openlane.root / "data_dict_subset_B.json").write_text(json.dumps(listing))
+    index = _eval_gt(openlane, tmp_path / "b")
+    assert index["frames"] == 0 and index["skipped"] == 3  # three listed frames, no 5 s future among them
+    listing[SPLIT][SEGMENT].append("1.json")
+    (tmp_path / "list.json").write_text(json.dumps(listing))
+    with pytest.raises(InputError, match="file not found"):
+        evaluate(EvalConfig(openlane.root, predictions_dir=tmp_path, data_dict=tmp_path / "list.json"))

@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from ghost_tasks.config import MaskConfig
 from ghost_tasks.evaluate import openlanev2
 from ghost_tasks.evaluate.ground_truth import (
+    FrameReachability,
     GroundTruthConfig,
     render_camera,
     render_mask,
     segment_reachability,
 )
+from ghost_tasks.evaluate.reachability import ReachedLane
 from tests.evaluate.conftest import CAMERA_FORWARD, CAMERA_HEIGHT, K, SPLIT
 
 
@@ -57,3 +61,36 @@ def test_rescaled_camera_matches_a_resized_mask(first_frame):
     downsized = full.reshape(450, 2, 800, 2).max(axis=(1, 3)) > 0
     agreement = np.logical_and(downsized, half > 0).sum() / np.logical_or(downsized, half > 0).sum()
     assert agreement > 0.95
+
+
+def test_real_extrinsic_from_the_tutorial_frame(openlane, tmp_path):
+    """A real-looking K and camera->ego extrinsic (the tutorial frame's, rounded) put the road
+    ahead in the lower middle of its 1550x2048 image: the frame conventions hold."""
+    data = json.loads(openlane.info_path(0).read_text())
+    data["sensor"] = {
+        "ring_front_center": {
+            "image_path": "train/00492/image/ring_front_center/315970276749927222.jpg",
+            "width": 1550,
+            "height": 2048,
+            "intrinsic": {"K": TUTORIAL_K, "distortion": [0.0, 0.0, 0.0]},
+            "extrinsic": {"rotation": TUTORIAL_ROTATION, "translation": TUTORIAL_TRANSLATION},
+        }
+    }
+    path = tmp_path / "315970276749927222.json"
+    path.write_text(json.dumps(data))
+    frame = openlanev2.read_frame(path, "train", "00492", camera_name="ring_front_center")
+    assert (frame.camera.width, frame.camera.height) == (1550, 2048)
+    assert frame.camera_height == pytest.approx(1.4)
+    lane = frame.lanes[0].points  # lane A, straight ahead of the ego
+    reachability = FrameReachability(frame, None, 10.0, 50.0, 0, (ReachedLane(0, 0.0, 10.0, 42.0, lane[1:]),))
+    mask = render_mask(reachability, frame.camera, MaskConfig())
+    rows, columns = np.nonzero(mask)
+    assert rows.size > 0 and rows.min() > TUTORIAL_K[1][2] - 30  # below the (slightly pitched) horizon
+    assert abs(np.median(columns) - TUTORIAL_K[0][2]) < 60  # centred on the principal point
+
+
+# Rounded from what the devkit tutorial printed for its sample frame (ring_front_center): a
+# camera->ego rotation with a ~0.6 degree pitch, 1.6 m ahead of and 1.4 m over the ego origin.
+TUTORIAL_K = [[1780.0, 0.0, 778.0], [0.0, 1780.0, 1016.0], [0.0, 0.0, 1.0]]
+TUTORIAL_ROTATION = [[-0.0008, 0.0100, 0.9999], [-1.0, -0.0012, -0.0008], [0.0011, -0.9999, 0.0100]]
+TUTORIAL_TRANSLATION = [1.6, 0.0, 1.4]

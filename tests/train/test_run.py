@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 import cv2
@@ -14,6 +15,7 @@ import torch
 from ghost_tasks.cli import main as ghost
 from ghost_tasks.errors import InputError
 from ghost_tasks.train import ModelConfig, TrainConfig, predict_probabilities, train
+from ghost_tasks.train.predict import overlay_red
 from tests.train.conftest import synthetic_frame
 
 
@@ -65,8 +67,9 @@ def test_resume_continues_the_epoch_count(trained, tmp_path):
     config, result = trained
     run_dir = tmp_path / "resumed"
     run_dir.mkdir()
-    for name in ("last.pt", "best.pt", "metrics.jsonl"):
-        (run_dir / name).write_bytes((Path(result.run_dir) / name).read_bytes())
+    for name in ("last.pt", "best.pt"):  # training replaces checkpoints, never rewrites them: links are safe
+        os.link(Path(result.run_dir) / name, run_dir / name)
+    (run_dir / "metrics.jsonl").write_bytes((Path(result.run_dir) / "metrics.jsonl").read_bytes())
     before = torch.load(run_dir / "last.pt", weights_only=True)
     with pytest.raises(InputError, match="already holds a run"):
         train(tiny_config(config.store, run_dir, epochs=4))
@@ -81,7 +84,8 @@ def test_resume_continues_the_epoch_count(trained, tmp_path):
 
 def test_finetune_from_init_checkpoint(trained, tmp_path):
     config, result = trained
-    finetuned = train(tiny_config(config.store, tmp_path / "ft", init=result.best_checkpoint, epochs=1, max_steps=1, lr=1e-5))
+    # workers=1 also covers the loader-process path (store opened lazily per worker).
+    finetuned = train(tiny_config(config.store, tmp_path / "ft", init=result.best_checkpoint, epochs=1, max_steps=1, lr=1e-5, workers=1))
     assert read_metrics(Path(finetuned.run_dir))[0]["epoch"] == 1
     with pytest.raises(InputError, match="segformer"):
         train(tiny_config(config.store, tmp_path / "ft2", init=result.best_checkpoint, model=ModelConfig(arch="segformer", pretrained=False)))
@@ -100,7 +104,20 @@ def test_predict_probabilities_and_pngs(trained, tmp_path):
     png = cv2.imread(str(tmp_path / "out" / "frame.png"), cv2.IMREAD_UNCHANGED)
     assert png.dtype == np.uint8 and png.shape == (150, 300)
     assert png.max() > png.min()  # not a constant mask
-    assert cv2.imread(str(tmp_path / "out" / "frame.overlay.png")).shape == (150, 300, 3)
+    overlay = cv2.imread(str(tmp_path / "out" / "frame.overlay.png"))[..., ::-1]
+    assert overlay.shape == (150, 300, 3)
+    decoded = cv2.imread(str(source))[..., ::-1]
+    want = overlay_red(decoded, png / 255.0)  # red blended in proportion to p
+    assert np.abs(overlay.astype(int) - want.astype(int)).max() <= 2
+    assert overlay[..., 0].astype(int).sum() > decoded[..., 0].astype(int).sum()
+
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    for name in ("b.png", "a.jpg"):
+        cv2.imwrite(str(folder / name), image[..., ::-1])
+    (folder / "notes.txt").write_text("ignored")
+    assert ghost(["predict", str(folder), "--checkpoint", result.best_checkpoint, "--out", str(tmp_path / "fout"), "--device", "cpu"]) == 0
+    assert sorted(p.name for p in (tmp_path / "fout").iterdir()) == ["a.png", "b.png"]
 
 
 def test_predict_video_in_video_out(trained, tmp_path):

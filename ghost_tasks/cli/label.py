@@ -1,0 +1,150 @@
+"""`ghost label` and `ghost export`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from dataclasses import replace
+
+from ghost_tasks.config import CAMERA_MODEL_CHOICES, LabelConfig, parse_size
+from ghost_tasks.errors import GhostError
+
+logger = logging.getLogger(__name__)
+
+
+def default_store() -> str:
+    return os.environ.get("GHOST_STORE", "./data/store")
+
+
+def add_store_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--store", default=None, help="store URI (default: $GHOST_STORE or ./data/store)")
+
+
+def register(subparsers) -> None:
+    label = subparsers.add_parser("label", help="label videos or image folders into the store")
+    label.add_argument("inputs", nargs="+", metavar="INPUT", help="video files or image folders (any fsspec URL)")
+    add_store_argument(label)
+    label.add_argument("--size", default="1280x720", help="WxH box to fit frames in, or 'native' (default 1280x720)")
+    label.add_argument("--fps", type=float, default=10.0, help="sampling rate (default 10)")
+    label.add_argument("--source-fps", type=float, default=10.0, help="frame rate of image folders (default 10)")
+    label.add_argument("--chunk-frames", type=int, default=12000, help="frames per SfM chunk (default 12000)")
+    label.add_argument("--mapper", choices=("incremental", "global"), default="incremental")
+    label.add_argument("--camera-model", choices=CAMERA_MODEL_CHOICES, default="auto")
+    label.add_argument("--intrinsics", default=None, help="known camera params in COLMAP order, e.g. fx,fy,cx,cy")
+    label.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    label.add_argument("--threads", type=int, default=None, help="COLMAP threads (default: all cores)")
+    label.set_defaults(func=run_label)
+
+    export = subparsers.add_parser("export", help="write masks, frames.csv and COLMAP models per video")
+    add_store_argument(export)
+    export.add_argument("--out", required=True, help="output folder")
+    export.add_argument("--label-version", default=None, help="label version (default: latest complete)")
+    export.set_defaults(func=run_export)
+
+
+def config_from_args(args: argparse.Namespace) -> LabelConfig:
+    """The labeling config a command line asks for (also used by the Prefect flows)."""
+    config = LabelConfig()
+    if args.fps <= 0 or args.source_fps <= 0:
+        raise GhostError("--fps and --source-fps must be positive")
+    if args.chunk_frames < 2 * config.horizon_frames:
+        raise GhostError(f"--chunk-frames must be at least {2 * config.horizon_frames}")
+    frames = replace(
+        config.frames,
+        fps=args.fps,
+        source_fps=args.source_fps,
+        size=parse_size(args.size),
+        chunk_frames=args.chunk_frames,
+        chunk_overlap=max(config.frames.chunk_overlap, int(round(config.masks.horizon_seconds * args.fps))),
+    )
+    intrinsics = None
+    if args.intrinsics:
+        if args.camera_model == "auto":
+            raise GhostError("--intrinsics needs --camera-model, e.g. --camera-model PINHOLE --intrinsics fx,fy,cx,cy")
+        try:
+            intrinsics = tuple(float(value) for value in args.intrinsics.split(","))
+        except ValueError:
+            raise GhostError(f"--intrinsics must be comma-separated numbers, got {args.intrinsics!r}") from None
+        from ghost_tasks.camera import MODEL_PARAMS
+
+        if len(intrinsics) != len(MODEL_PARAMS[args.camera_model]):
+            raise GhostError(
+                f"--camera-model {args.camera_model} takes {len(MODEL_PARAMS[args.camera_model])} parameters "
+                f"({','.join(MODEL_PARAMS[args.camera_model])}), got {len(intrinsics)}"
+            )
+    sfm = replace(config.sfm, mapper=args.mapper, camera_model=args.camera_model, intrinsics=intrinsics, device=args.device)
+    if args.threads:
+        sfm = replace(sfm, num_threads=args.threads)
+    return replace(config, frames=frames, sfm=sfm)
+
+
+class _StageBars:
+    """One tqdm bar per stage; a new stage name closes the previous bar."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.bar = None
+        self.stage = None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        from tqdm import tqdm
+
+        key = stage.split(":")[0]
+        if key != self.stage:
+            self.close()
+            self.stage = key
+            self.bar = tqdm(total=total or None, desc=f"{self.label} {key}", unit="frame" if key == "frames" else "stage", leave=False)
+        if self.bar.total != total and total:
+            self.bar.total = total
+        self.bar.set_postfix_str(stage.split(":", 1)[1].strip() if ":" in stage else "", refresh=False)
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def run_label(args: argparse.Namespace) -> int:
+    from ghost_tasks.pipeline import label_video
+
+    config = config_from_args(args)
+    store_uri = args.store or default_store()
+    failures = 0
+    for source in args.inputs:
+        name = os.path.basename(source.rstrip("/")) or source
+        bars = _StageBars(name)
+        try:
+            summary = label_video(source, store_uri, config, bars)
+        except GhostError as error:
+            bars.close()
+            failures += 1
+            print(f"ghost: {source}: {error}", file=sys.stderr)
+            if args.debug:
+                raise
+            continue
+        except Exception as error:  # one broken input must not stop the others
+            bars.close()
+            failures += 1
+            print(f"ghost: {source}: internal error: {type(error).__name__}: {error} (rerun with --debug)", file=sys.stderr)
+            if args.debug:
+                raise
+            continue
+        bars.close()
+        counts = ", ".join(f"{key} {value}" for key, value in summary.counts.items() if value)
+        state = "already labeled" if summary.reused else f"{summary.seconds:.0f}s"
+        print(f"{source}: video {summary.video_id}, {summary.frames} frames ({counts}), yield {summary.yield_:.1%}, "
+              f"{summary.models} model(s), version {summary.label_version} [{state}]")
+    print(f"store: {store_uri}")
+    return 1 if failures else 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from storage import open_store
+
+    store = open_store(args.store or default_store())
+    written = store.export(args.out, version=args.label_version)
+    print(f"exported {len(written)} video(s) to {args.out}")
+    return 0

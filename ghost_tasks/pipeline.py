@@ -1,0 +1,270 @@
+"""Store-facing units of work: ingest a video, label one chunk, commit a video's labels.
+
+Each takes and returns small values (URIs, ids, counts), never arrays or pycolmap objects,
+so Prefect tasks can wrap them one to one and the CLI can run them in a loop.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+
+from ghost_tasks.config import FramesConfig, LabelConfig
+from ghost_tasks.errors import InputError
+from ghost_tasks.frames import Chunk, plan_chunks, read_frames
+from ghost_tasks.labeling import label_chunk
+from ghost_tasks.qc import STATUSES, summarize
+
+logger = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int], None]  # (stage, done, total)
+
+# Frames per frame shard: bounds the writer's memory (~0.7 GB at 720p) independently of the
+# SfM chunk length; frame shards are only a storage unit.
+FRAMES_PER_SHARD = 500
+
+
+@dataclass(frozen=True)
+class IngestResult:
+    video_id: str
+    store_uri: str
+    source_uri: str
+    num_frames: int
+    chunks: tuple[Chunk, ...]
+    reused: bool  # frames were already in the store
+
+
+@dataclass(frozen=True)
+class ChunkOutcome:
+    video_id: str
+    chunk_index: int
+    shard_uri: str
+    counts: dict[str, int]
+    camera_heights: dict[str, float | None]  # "<chunk>/<model>" -> height in model units
+    camera_model: str
+    notes: tuple[str, ...]
+    seconds: float
+
+
+@dataclass(frozen=True)
+class VideoSummary:
+    video_id: str
+    source_uri: str
+    label_version: str
+    frames: int
+    counts: dict[str, int]
+    yield_: float
+    camera_heights: dict[str, float | None]
+    models: int
+    manifest_uri: str
+    seconds: float
+    reused: bool = False
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def _no_progress(stage: str, done: int, total: int) -> None:
+    return None
+
+
+def _frames_digest(content_sha256: str, config: FramesConfig) -> str:
+    """A video id names content sampled with given settings: other fps/size is another video."""
+    import hashlib
+
+    settings = json.dumps({"fps": config.fps, "size": config.size, "source_fps": config.source_fps}, sort_keys=True)
+    return hashlib.sha256(f"{content_sha256}:{settings}".encode()).hexdigest()
+
+
+def ingest_video(source_uri: str, store_uri: str, config: FramesConfig, progress: Progress = _no_progress) -> IngestResult:
+    """Decode, sample and resize a video (or image folder) into the store's frame shards."""
+    from storage import open_store, video_id_from_digest
+    from storage.sources import content_digest, local_source
+
+    store = open_store(store_uri)
+    with local_source(source_uri) as local_path:
+        content_sha256 = content_digest(local_path)
+        video_id = video_id_from_digest(_frames_digest(content_sha256, config), local_path.stem or local_path.name)
+        if store.has_frames(video_id):
+            num_frames = int(store.video_meta(video_id)["num_frames"])
+            return IngestResult(video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), True)
+        expected = _expected_frames(local_path, config)
+        shard_uris: list[str] = []
+        buffer: list[dict] = []
+        width = height = 0
+        num_frames = 0
+        for frame in read_frames(local_path, config):
+            ok, encoded = cv2.imencode(".png", frame.image)
+            if not ok:
+                raise InputError(f"{source_uri}: frame {frame.frame_index} could not be encoded")
+            height, width = frame.image.shape[:2]
+            buffer.append({"frame_index": frame.frame_index, "timestamp_s": frame.timestamp_s, "image_png": encoded.tobytes()})
+            num_frames += 1
+            progress("frames", num_frames, max(expected, num_frames))
+            if len(buffer) == FRAMES_PER_SHARD:
+                shard_uris.append(store.write_frame_chunk(video_id, len(shard_uris), buffer))
+                buffer = []
+        if buffer:
+            shard_uris.append(store.write_frame_chunk(video_id, len(shard_uris), buffer))
+        if num_frames < config.min_frames:
+            raise InputError(f"{source_uri}: too few frames ({num_frames} < {config.min_frames} after sampling at {config.fps:g} fps)")
+        meta = {
+            "source_uri": str(source_uri),
+            "source_name": local_path.name,
+            "content_sha256": content_sha256,
+            "fps": config.fps,
+            "width": width,
+            "height": height,
+            "num_frames": num_frames,
+        }
+        store.commit_frames(video_id, meta, shard_uris)
+    return IngestResult(video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), False)
+
+
+def _expected_frames(path: Path, config: FramesConfig) -> int:
+    """Rough count of sampled frames, for the progress bar only."""
+    if path.is_dir():
+        from ghost_tasks.frames import image_folder_files
+
+        return int(len(image_folder_files(path)) * min(1.0, config.fps / config.source_fps))
+    capture = cv2.VideoCapture(str(path))
+    try:
+        count, fps = capture.get(cv2.CAP_PROP_FRAME_COUNT), capture.get(cv2.CAP_PROP_FPS)
+    finally:
+        capture.release()
+    return int(count * min(1.0, config.fps / fps)) if fps and count > 0 else 0
+
+
+def label_video_chunk(
+    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress = _no_progress
+) -> ChunkOutcome:
+    """Label one chunk from the store's frames and write its (uncommitted) label shard."""
+    from storage import open_store
+
+    store = open_store(store_uri)
+    started = time.perf_counter()
+    stages = ("keyframes", "sfm", "camera height", "masks")
+    with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{chunk.chunk_index}-") as scratch:
+        frames_dir = Path(scratch) / "frames"
+        paths = [Path(path) for path in store.materialize_frames(video_id, chunk.start, chunk.stop, frames_dir)]
+
+        def report(stage: str) -> None:
+            name = next((known for known in stages if stage.startswith(known)), stage)
+            progress(f"chunk {chunk.chunk_index}: {stage}", stages.index(name) if name in stages else 0, len(stages))
+
+        result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, report)
+        progress(f"chunk {chunk.chunk_index}: done", len(stages), len(stages))
+        frame_table = store.frames(video_id)
+        timestamps = dict(zip(frame_table["frame_index"].to_pylist(), frame_table["timestamp_s"].to_pylist()))
+        rows = [
+            {
+                "frame_index": label.frame_index,
+                "timestamp_s": float(timestamps.get(label.frame_index, label.frame_index / config.frames.fps)),
+                "status": label.status,
+                "reason": label.reason,
+                "camera_height": label.camera_height,
+                "model_id": label.model_id,
+                "mask_png": _png(label.mask) if label.mask is not None else None,
+                "extra": {"keyframe": int(result.keyframe_of[label.frame_index - chunk.start])},
+            }
+            for label in result.labels
+        ]
+        model_files = {
+            f"{chunk.chunk_index}-{model.model_id}": {path.name: path.read_bytes() for path in model_dir.iterdir() if path.is_file()}
+            for model, model_dir in zip(result.sfm.models, result.sfm.model_dirs)
+        }
+        shard_uri = store.write_label_chunk(video_id, config.label_version, chunk.chunk_index, rows, model_files)
+    counts = Counter(label.status for label in result.labels)
+    return ChunkOutcome(
+        video_id=video_id,
+        chunk_index=chunk.chunk_index,
+        shard_uri=shard_uri,
+        counts={status: counts.get(status, 0) for status in STATUSES},
+        camera_heights={f"{chunk.chunk_index}/{key}": value.camera_height for key, value in result.heights.items()},
+        camera_model=result.sfm.camera_model,
+        notes=result.sfm.notes,
+        seconds=time.perf_counter() - started,
+    )
+
+
+def _png(mask) -> bytes:
+    ok, encoded = cv2.imencode(".png", mask)
+    if not ok:
+        raise RuntimeError("PNG encoding of a mask failed")
+    return encoded.tobytes()
+
+
+def commit_video_labels(
+    store_uri: str, ingest: IngestResult, config: LabelConfig, outcomes: list[ChunkOutcome], seconds: float = 0.0
+) -> VideoSummary:
+    """Commit all chunk shards of a video as one label version, with its QC summary."""
+    from storage import open_store
+
+    store = open_store(store_uri)
+    counts: Counter = Counter()
+    heights: dict[str, float | None] = {}
+    notes: list[str] = []
+    for outcome in sorted(outcomes, key=lambda item: item.chunk_index):
+        counts.update(outcome.counts)
+        heights.update(outcome.camera_heights)
+        notes.extend(f"chunk {outcome.chunk_index}: {note}" for note in outcome.notes)
+    summary = summarize(dict(counts), heights, notes) | {
+        "camera_models": sorted({outcome.camera_model for outcome in outcomes}),
+        "source_uri": ingest.source_uri,
+        "seconds": seconds or sum(outcome.seconds for outcome in outcomes),
+    }
+    manifest_uri = store.commit_labels(
+        ingest.video_id, config.label_version, config.version_dict(), summary, [outcome.shard_uri for outcome in outcomes]
+    )
+    return _summary_from(ingest, config.label_version, summary, manifest_uri, reused=False)
+
+
+def _summary_from(ingest: IngestResult, version: str, summary: dict, manifest_uri: str, reused: bool) -> VideoSummary:
+    return VideoSummary(
+        video_id=ingest.video_id,
+        source_uri=ingest.source_uri,
+        label_version=version,
+        frames=int(summary["frames"]),
+        counts=dict(summary["counts"]),
+        yield_=float(summary["yield"]),
+        camera_heights=dict(summary["camera_heights"]),
+        models=int(summary["models"]),
+        manifest_uri=manifest_uri,
+        seconds=float(summary.get("seconds", 0.0)),
+        reused=reused,
+        notes=tuple(summary.get("notes", ())),
+    )
+
+
+def existing_summary(store_uri: str, ingest: IngestResult, config: LabelConfig) -> VideoSummary | None:
+    """The committed summary when this video already has labels at this version (a no-op re-run)."""
+    from storage import open_store
+
+    store = open_store(store_uri)
+    if not store.has_labels(ingest.video_id, config.label_version):
+        return None
+    summary = store.label_summary(ingest.video_id, config.label_version)
+    return _summary_from(ingest, config.label_version, summary, store.uri, reused=True)
+
+
+def label_video(source_uri: str, store_uri: str, config: LabelConfig, progress: Progress = _no_progress) -> VideoSummary:
+    """Ingest, label every chunk in turn, and commit: the CLI's path through one video."""
+    started = time.perf_counter()
+    ingest = ingest_video(source_uri, store_uri, config.frames, progress)
+    done = existing_summary(store_uri, ingest, config)
+    if done is not None:
+        return done
+    outcomes = [label_video_chunk(store_uri, ingest.video_id, chunk, ingest.num_frames, config, progress) for chunk in ingest.chunks]
+    return commit_video_labels(store_uri, ingest, config, outcomes, time.perf_counter() - started)
+
+
+def summary_dict(summary: VideoSummary) -> dict:
+    values = asdict(summary)
+    values["yield"] = values.pop("yield_")
+    return values

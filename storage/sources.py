@@ -1,0 +1,64 @@
+"""Input videos on any fsspec URL: a local path to read and a content digest to name them by.
+
+Decoders (OpenCV, COLMAP) need local files, so remote sources are copied into a scratch
+folder that disappears with the context; local paths are read in place.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import fsspec
+
+from ghost_tasks.errors import InputError
+
+# Bytes per read while hashing: large enough to stream at disk speed.
+HASH_BLOCK = 1 << 22
+
+
+def is_local(uri: str) -> bool:
+    protocol = fsspec.utils.get_protocol(str(uri))
+    return protocol in ("file", "local")
+
+
+@contextmanager
+def local_source(uri: str) -> Iterator[Path]:
+    """A local path holding the source (file or folder) for the duration of the context."""
+    uri = str(uri)
+    if is_local(uri):
+        path = Path(fsspec.utils.strip_protocol(uri) if uri.startswith("file://") else uri)
+        if not path.exists():
+            raise InputError(f"{uri}: no such file or folder")
+        yield path
+        return
+    try:
+        filesystem, remote_path = fsspec.core.url_to_fs(uri)
+        if not filesystem.exists(remote_path):
+            raise InputError(f"{uri}: no such file or folder")
+        is_folder = filesystem.isdir(remote_path)
+    except InputError:
+        raise
+    except Exception as error:  # fsspec backends raise their own types
+        raise InputError(f"{uri}: cannot open ({error})") from None
+    with tempfile.TemporaryDirectory(prefix="ghost-source-") as scratch:
+        target = Path(scratch) / Path(remote_path.rstrip("/")).name
+        filesystem.get(remote_path, str(target), recursive=is_folder)
+        yield target
+
+
+def content_digest(path: Path) -> str:
+    """SHA-256 of a file, or of a folder's sorted file names and bytes."""
+    digest = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        if path.is_dir():
+            digest.update(os.fsencode(file.relative_to(path)))
+        with open(file, "rb") as handle:
+            for block in iter(lambda: handle.read(HASH_BLOCK), b""):
+                digest.update(block)
+    return digest.hexdigest()
