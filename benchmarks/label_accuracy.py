@@ -37,9 +37,9 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 # Synthetic clips: different heights, fields of view, a turn and a stop.
 SYNTH_CLIPS = {
-    "low_wide_left": dict(camera_height=1.0, fov=100.0, turn="left", frames=200),
-    "mid_right_stop": dict(camera_height=1.5, fov=90.0, turn="right", frames=200, stop_frames=25),
-    "high_narrow_s": dict(camera_height=2.2, fov=70.0, turn="s", frames=200),
+    "low_wide_left": dict(camera_height=1.0, fov_deg=100.0, turn="left", frames=200),
+    "mid_right_stop": dict(camera_height=1.5, fov_deg=90.0, turn="right", frames=200, stop_frames=25),
+    "high_narrow_s": dict(camera_height=2.2, fov_deg=70.0, turn="s", frames=200),
 }
 
 

@@ -75,6 +75,10 @@ def estimate_camera_height(model: SparseModel, config: HeightConfig) -> HeightEs
 
 
 def ground_line_intercept(depth: np.ndarray, down: np.ndarray) -> float:
-    """Theil-Sen fit of down = intercept + slope * depth; returns the intercept (height at z=0)."""
-    slope, intercept, _, _ = theilslopes(down, depth)
+    """Theil-Sen fit of down = intercept + slope * depth; returns the intercept (height at z=0).
+
+    The "joint" intercept, median(down - slope * depth), survives one-sided outliers (kerbs,
+    cars) better than median(down) - slope * median(depth).
+    """
+    slope, intercept, _, _ = theilslopes(down, depth, method="joint")
     return float(intercept)

@@ -1,0 +1,103 @@
+"""The `dataset` flow: label a list of videos (or an inbox) into a store, one task per SfM chunk.
+
+Per video: ingest -> (already labeled at this version? done) -> label-chunk per chunk,
+fanned out with `.map` -> commit. A video that fails is recorded with its reason and the
+run goes on; `python -m flows.dataset --inputs a.mp4 b.mp4 --store ./data/store`.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from prefect import flow, get_run_logger, unmapped
+from prefect.futures import as_completed, wait
+
+from flows.inputs import list_sources
+from flows.report import VideoRun, publish_report
+from flows.runners import build_task_runner
+from flows.settings import Execution, LabelSettings
+from flows.tasks import commit_labels, committed_labels, ingest, label_chunk
+from ghost_tasks.errors import GhostError
+
+
+def failure_reason(state) -> str:
+    """`InputError: bad.mp4: cannot decode` rather than Prefect's state message."""
+    error = state.result(raise_on_failure=False)
+    if isinstance(error, BaseException):
+        return f"{type(error).__name__}: {error}"
+    return state.message or state.name
+
+
+@flow(name="label-videos", log_prints=True)
+def label_videos(store: str, sources: list[str], labeling: LabelSettings, execution: Execution) -> list[VideoRun]:
+    """Runs on the chosen task runner; the caller publishes the artifacts."""
+    logger = get_run_logger()
+    settings = labeling.model_copy(update={"threads": execution.colmap_threads(labeling)})
+    config = settings.to_config()
+    chunk_task = label_chunk.with_options(refresh_cache=execution.refresh_cache)
+    ingests = {ingest.submit(source, store, config.frames): source for source in sources}
+    runs: dict[str, VideoRun] = {}
+    labeling_now = []  # (source, ingest result, chunk futures)
+    # Chunks of a video are submitted as soon as its ingest is done, so SfM of the first
+    # video overlaps the decoding of the next.
+    for future in as_completed(list(ingests)):
+        source = ingests[future]
+        if not future.state.is_completed():
+            runs[source] = VideoRun(source, "failed", reason=failure_reason(future.state))
+            logger.warning("%s failed: %s", source, runs[source].reason)
+            continue
+        ingest_result = future.result()
+        done = committed_labels(store, ingest_result, config)
+        if done is not None:
+            runs[source] = VideoRun(source, "already labeled", summary=done)
+            continue
+        chunks = chunk_task.map(unmapped(store), unmapped(ingest_result.video_id), list(ingest_result.chunks),
+                                unmapped(ingest_result.num_frames), unmapped(config))
+        labeling_now.append((source, ingest_result, chunks))
+    commits = {}
+    for source, ingest_result, chunks in labeling_now:
+        wait(list(chunks))
+        failed = [chunk.state for chunk in chunks if not chunk.state.is_completed()]
+        if failed:
+            runs[source] = VideoRun(source, "failed", reason=failure_reason(failed[0]))
+            logger.warning("%s failed: %s", source, runs[source].reason)
+            continue
+        commits[commit_labels.submit(store, ingest_result, config, [chunk.result() for chunk in chunks])] = source
+    for future in as_completed(list(commits)):
+        source = commits[future]
+        if future.state.is_completed():
+            runs[source] = VideoRun(source, "labeled", summary=future.result())
+        else:
+            runs[source] = VideoRun(source, "failed", reason=failure_reason(future.state))
+    return [runs[source] for source in sources]
+
+
+def label_and_report(store: str, sources: list[str], labeling: LabelSettings, execution: Execution) -> dict:
+    """Label on the requested runner, publish the artifacts, return a JSON-able summary."""
+    runs = label_videos.with_options(task_runner=build_task_runner(execution))(store, sources, labeling, execution)
+    label_version = labeling.to_config().label_version
+    publish_report(store, label_version, runs)
+    counts = {status: sum(run.status == status for run in runs) for status in ("labeled", "already labeled", "failed")}
+    get_run_logger().info("store %s, version %s: %s", store, label_version, counts)
+    return {"store": store, "label_version": label_version, "counts": counts, "videos": [run.as_dict() for run in runs]}
+
+
+@flow(name="dataset")
+def dataset(
+    store: str,
+    inputs: list[str] | None = None,
+    inbox: str | None = None,
+    labeling: LabelSettings = LabelSettings(),
+    execution: Execution = Execution(),
+) -> dict:
+    """Label the given videos and/or every entry of an inbox (fsspec glob or folder) into `store`."""
+    sources = list_sources(inputs or [], inbox)
+    if not sources:
+        raise GhostError("no inputs: give video URIs or an inbox that lists some")
+    return label_and_report(store, sources, labeling, execution)
+
+
+if __name__ == "__main__":
+    from flows.cli import main
+
+    sys.exit(main(["dataset", *sys.argv[1:]]))

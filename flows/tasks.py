@@ -1,0 +1,122 @@
+"""Prefect tasks around ghost_tasks.pipeline: one per video step and one per SfM chunk.
+
+Tasks pass URIs and small frozen values, never arrays or pycolmap objects. Retries are for
+transient I/O only; a GhostError (bad input or setting) fails once with its reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from datetime import timedelta
+
+from prefect import get_run_logger, task
+from prefect.artifacts import create_progress_artifact, update_progress_artifact
+from prefect.cache_policies import NO_CACHE
+from prefect.tasks import exponential_backoff
+
+from ghost_tasks import pipeline
+from ghost_tasks.config import FramesConfig, LabelConfig
+from ghost_tasks.errors import GhostError
+from ghost_tasks.frames import Chunk
+from storage import GC_GRACE_S
+
+COLMAP_TAG = "colmap"  # `prefect concurrency-limit create colmap N` caps concurrent SfM chunks
+RETRIES = 3
+RETRY_BACKOFF_S = 10.0  # 10, 20, 40 s: long enough for an S3 throttle or a network blip
+# A cached chunk result names an uncommitted label shard, which `ghost store gc` may delete
+# after GC_GRACE_S; the cache must forget it first.
+CHUNK_CACHE_EXPIRATION = timedelta(seconds=GC_GRACE_S / 2)
+# Exceptions that say the input or the setting is wrong, even though they are OSErrors.
+_DETERMINISTIC_OS_ERRORS = (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError)
+# Client libraries of object stores whose errors are not always OSErrors.
+_TRANSIENT_ERROR_MODULES = frozenset({"botocore", "aiobotocore", "aiohttp", "urllib3", "requests"})
+
+
+def is_transient(error: BaseException) -> bool:
+    """I/O that may work on a second try (network, S3, a busy disk), not a bad input."""
+    if isinstance(error, (GhostError, *_DETERMINISTIC_OS_ERRORS)):
+        return False
+    if isinstance(error, OSError):  # includes ConnectionError and TimeoutError
+        return True
+    return type(error).__module__.split(".")[0] in _TRANSIENT_ERROR_MODULES
+
+
+def retry_transient(task, task_run, state) -> bool:
+    """`retry_condition_fn`: retry only when the failure is transient."""
+    error = state.result(raise_on_failure=False)
+    return isinstance(error, BaseException) and is_transient(error)
+
+
+RETRY_OPTIONS = dict(
+    retries=RETRIES,
+    retry_delay_seconds=exponential_backoff(backoff_factor=RETRY_BACKOFF_S),
+    retry_jitter_factor=0.5,
+    retry_condition_fn=retry_transient,
+)
+
+
+class ProgressArtifact:
+    """A pipeline `progress(stage, done, total)` callback that drives one UI progress bar.
+
+    Ingest reports every frame; updates are sent only every `step` percent to spare the API."""
+
+    def __init__(self, description: str, step: float = 5.0) -> None:
+        self.description = description
+        self.step = step
+        self.artifact_id = None
+        self.sent = -step
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        percent = 100.0 * done / total if total else 0.0
+        if percent - self.sent < self.step and percent < 100.0:
+            return
+        self.sent = percent
+        text = f"{self.description}: {stage}"
+        if self.artifact_id is None:
+            self.artifact_id = create_progress_artifact(percent, description=text)
+        else:
+            update_progress_artifact(self.artifact_id, percent, description=text)
+
+
+@task(name="ingest", task_run_name="ingest {source_uri}", cache_policy=NO_CACHE, **RETRY_OPTIONS)
+def ingest(source_uri: str, store_uri: str, frames: FramesConfig) -> pipeline.IngestResult:
+    """Frames into the store; a video already there (same content and frame settings) is reused."""
+    return pipeline.ingest_video(source_uri, store_uri, frames, ProgressArtifact(f"frames of {source_uri}"))
+
+
+@task(name="committed-labels", task_run_name="committed labels {ingest_result.video_id}", cache_policy=NO_CACHE, **RETRY_OPTIONS)
+def committed_labels(store_uri: str, ingest_result: pipeline.IngestResult, config: LabelConfig) -> pipeline.VideoSummary | None:
+    """The store is the authority on finished videos: a committed version skips all its chunks."""
+    return pipeline.existing_summary(store_uri, ingest_result, config)
+
+
+def chunk_cache_key(context, parameters: dict) -> str:
+    """Content hash (in the video id) + label version + chunk bounds, per store."""
+    chunk: Chunk = parameters["chunk"]
+    store = hashlib.sha256(str(parameters["store_uri"]).encode()).hexdigest()[:12]
+    version = parameters["config"].label_version
+    return f"ghost-chunk-{store}-{parameters['video_id']}-{version}-{chunk.chunk_index}-{chunk.start}-{chunk.stop}"
+
+
+@task(
+    name="label-chunk",
+    task_run_name="label {video_id} chunk {chunk.chunk_index}",
+    tags=[COLMAP_TAG],
+    cache_key_fn=chunk_cache_key,
+    cache_expiration=CHUNK_CACHE_EXPIRATION,
+    **RETRY_OPTIONS,
+)
+def label_chunk(store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig) -> pipeline.ChunkOutcome:
+    """SfM, camera height, masks and QC for one chunk; writes an uncommitted label shard."""
+    progress = ProgressArtifact(f"{video_id} chunk {chunk.chunk_index}", step=1.0)
+    outcome = pipeline.label_video_chunk(store_uri, video_id, chunk, num_frames, config, progress)
+    get_run_logger().info("%s chunk %d: %s in %.0f s", video_id, chunk.chunk_index, outcome.counts, outcome.seconds)
+    return outcome
+
+
+@task(name="commit-labels", task_run_name="commit {ingest_result.video_id}", cache_policy=NO_CACHE, **RETRY_OPTIONS)
+def commit_labels(
+    store_uri: str, ingest_result: pipeline.IngestResult, config: LabelConfig, outcomes: list[pipeline.ChunkOutcome]
+) -> pipeline.VideoSummary:
+    """All chunk shards of a video become one label version at once (readers never see half)."""
+    return pipeline.commit_video_labels(store_uri, ingest_result, config, outcomes)

@@ -1,0 +1,87 @@
+"""End to end: a CI-sized synthetic clip through `ghost label` and `ghost export`."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ghost_tasks.cli import main
+from ghost_tasks.geometry import mask_iou
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory) -> Path:
+    from ghost_tasks.synth import SynthConfig
+    from storage.synthetic import write_synthetic_clip
+
+    out = tmp_path_factory.mktemp("clip") / "drive"
+    return write_synthetic_clip(out, SynthConfig(frames=90, width=480, height=270, turn="right", seed=3), progress=False)
+
+
+@pytest.fixture(scope="module")
+def labeled(clip, tmp_path_factory):
+    store = tmp_path_factory.mktemp("store") / "store"
+    bad = tmp_path_factory.mktemp("bad")
+    (bad / "broken.mp4").write_bytes(b"\x00not a video" * 500)
+    empty = bad / "empty_folder"
+    empty.mkdir()
+    code = main(["label", str(clip / "video.mp4"), str(bad / "broken.mp4"), str(empty), "--store", str(store), "--size", "native", "--threads", "2"])
+    return store, code
+
+
+def test_failing_inputs_are_reported_and_the_others_complete(labeled, capsys):
+    store, code = labeled
+    assert code == 1
+    from storage import open_store
+
+    assert len(open_store(str(store)).videos()) == 1
+
+
+def test_one_line_errors_without_traceback(clip, tmp_path, capsys):
+    broken = tmp_path / "broken.mp4"
+    broken.write_bytes(b"junk" * 100)
+    code = main(["label", str(broken), "--store", str(tmp_path / "s")])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "broken.mp4: " in err and "not a readable video" in err
+    assert "Traceback" not in err
+    assert main(["label", str(clip / "video.mp4"), "--size", "12x", "--store", str(tmp_path / "s")]) == 2
+    assert "size must be WxH" in capsys.readouterr().err
+
+
+def test_labels_match_truth(labeled, clip, tmp_path):
+    store, _ = labeled
+    out = tmp_path / "export"
+    assert main(["export", "--store", str(store), "--out", str(out)]) == 0
+    (video_dir,) = list(out.iterdir())
+    rows = list(csv.DictReader(open(video_dir / "frames.csv")))
+    assert [int(row["frame_index"]) for row in rows] == list(range(90))
+    with_future = [row for row in rows if row["status"] != "no_future"]
+    ok = [row for row in with_future if row["status"] == "ok"]
+    assert len(with_future) == 90 - 50
+    assert len(ok) >= 0.95 * len(with_future)
+    ious = []
+    for row in ok:
+        index = int(row["frame_index"])
+        produced = cv2.imread(str(video_dir / "masks" / f"{index:06d}.png"), cv2.IMREAD_GRAYSCALE)
+        truth = cv2.imread(str(clip / "masks" / f"{index:06d}.png"), cv2.IMREAD_GRAYSCALE)
+        ious.append(mask_iou(produced, truth))
+    assert np.mean(ious) > 0.85, np.mean(ious)
+    assert any((video_dir / "models").iterdir())
+
+
+def test_rerun_is_a_no_op(labeled, clip, capsys):
+    store, _ = labeled
+    from storage import open_store
+
+    before = open_store(str(store)).frames(open_store(str(store)).videos()[0]).num_rows
+    assert main(["label", str(clip / "video.mp4"), "--store", str(store), "--size", "native"]) == 0
+    assert "already labeled" in capsys.readouterr().out
+    after_store = open_store(str(store))
+    assert after_store.frames(after_store.videos()[0]).num_rows == before == 90
+    assert len(after_store.label_versions()) == 1

@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+
+from ghost_tasks.config import LabelConfig, MaskConfig, QcConfig
+from ghost_tasks.frames import Chunk
+from ghost_tasks.labeling import _label_frame
+from ghost_tasks.masks import future_track, render_trajectory_mask
+from ghost_tasks.qc import classify_before_mask, classify_mask
+from ghost_tasks.camera_height import HeightEstimate
+
+from .test_geometry import analytic_ribbon
+
+HORIZON = 50
+
+
+def test_future_track_follows_keyframes(straight_drive):
+    model = straight_drive(frames=60)
+    keyframe_of = np.arange(60)
+    keyframe_of[10:20] = 9  # a stop: frames 10..19 share frame 9's pose
+    track = future_track(model, keyframe_of, 5, HORIZON)
+    assert track.registered_fraction == 1.0
+    # Frames 10..19 reuse frame 9's centre, so the track repeats it, and ends at frame 55's own.
+    np.testing.assert_allclose(track.centers[5:15, 2], 9.0)
+    assert track.travel == pytest.approx(55 - 5)
+
+
+def test_unregistered_keyframe_has_no_track(straight_drive):
+    model = straight_drive(frames=30)
+    keyframe_of = np.arange(200)
+    assert future_track(model, keyframe_of, 150, HORIZON) is None
+
+
+def test_straight_drive_mask_matches_the_analytic_ribbon(straight_drive, pinhole):
+    model = straight_drive(camera_height=1.5, frames=60)
+    track = future_track(model, np.arange(60), 0, HORIZON)
+    mask = render_trajectory_mask(track, 1.5, model, MaskConfig())
+    expected = analytic_ribbon(pinhole, 1.5, 0.75 * 1.5, 0.0, 50.0)
+    from ghost_tasks.geometry import mask_iou
+
+    assert mask_iou(mask, expected) > 0.97
+
+
+def _status(frame_index, num_frames, track, height):
+    return classify_before_mask(frame_index, num_frames, HORIZON, track, height, QcConfig())
+
+
+def test_qc_statuses(straight_drive):
+    model = straight_drive(frames=60)
+    keyframe_of = np.arange(120)
+    moving = future_track(model, keyframe_of, 0, HORIZON)
+    assert _status(70, 100, moving, 1.5).status == "no_future"
+    assert _status(0, 100, None, 1.5).status == "unregistered"
+    assert _status(0, 100, moving, None).status == "null"
+    assert _status(0, 100, moving, 1.5) is None  # draw the mask
+
+    stopped = np.full(120, 0)
+    standing = future_track(model, stopped, 0, HORIZON)
+    assert _status(0, 100, standing, 1.5).status == "stationary"
+
+    sparse = future_track(model, keyframe_of, 30, HORIZON)  # model ends at 59: 30/51 registered
+    assert sparse.registered_fraction == pytest.approx(30 / 51)
+    sparser = future_track(model, keyframe_of, 45, HORIZON)
+    assert _status(45, 200, sparser, 1.5).status == "null"
+
+    empty = np.zeros((360, 640), dtype=np.uint8)
+    assert classify_mask(0, empty, QcConfig()).status == "null"
+    full = np.full((360, 640), 255, dtype=np.uint8)
+    assert classify_mask(0, full, QcConfig()).status == "ok"
+
+
+def test_a_track_that_leaves_the_view_is_null(straight_drive):
+    """A trajectory going straight up (a broken pose) never reaches the road in the image."""
+    model = straight_drive(frames=60)
+    keyframe_of = np.arange(60)
+    heights = {0: HeightEstimate(1.5, {}, 0, 0.0, 1.0)}
+    upward = model.__class__(**{**model.__dict__, "translations": model.translations[:, [0, 2, 1]] * np.array([1, -1, 1])})
+    label = _label_frame(0, 100, keyframe_of, (upward,), heights, LabelConfig())
+    assert label.status == "null"
+    assert label.mask is None
+    ok = _label_frame(0, 100, keyframe_of, (model,), heights, LabelConfig())
+    assert ok.status == "ok" and ok.mask is not None and ok.model_id == 0
