@@ -1,7 +1,8 @@
 """Mask accuracy of the labeling pipeline against ground truth: synthetic clips and KITTI-03.
 
-Truth masks are drawn from true poses with the true height through the same ribbon code
-(ghost_tasks.geometry), so the IoU measures poses, camera model and height, not drawing.
+Truth masks are drawn from true poses with the true height by `ghost_tasks.synth.truth_masks`
+(each future centre dropped along its own down axis), through the same ribbon code as the
+labels, so the IoU measures poses, camera model and height, not drawing.
 Prints a table and writes benchmarks/results/label_accuracy.json.
 
     .venv/bin/python benchmarks/label_accuracy.py                 # everything
@@ -30,6 +31,7 @@ from ghost_tasks.camera import Camera  # noqa: E402
 from ghost_tasks.config import LabelConfig, SfmConfig  # noqa: E402
 from ghost_tasks.frames import Chunk  # noqa: E402
 from ghost_tasks.labeling import ChunkLabels, label_chunk  # noqa: E402
+from ghost_tasks.synth import truth_masks  # noqa: E402
 
 KITTI = ROOT.parent / "shared" / "data" / "kitti_odometry_03"
 KITTI_HEIGHT = 1.65  # metres, KITTI's published camera mounting height
@@ -51,27 +53,11 @@ def kitti_poses(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return rotations, translations
 
 
-def truth_mask(rotations, translations, camera: Camera, camera_height: float, frame: int, horizon: int) -> np.ndarray:
-    """Each future true centre dropped along its own down axis (the issue's KITTI truth)."""
-    window = slice(frame, frame + horizon + 1)
-    centers = geometry.camera_centers(rotations[window], translations[window])
-    down = geometry.down_axes(rotations[window])
-    track = geometry.ground_track(centers, down, camera_height)
-    return geometry.rasterize_ribbon(
-        rotations[frame], translations[frame], track, down, 0.75 * camera_height, camera,
-        near=1e-3 * camera_height, max_step=0.1 * camera_height,
-    )
-
-
 def score(result: ChunkLabels, rotations, translations, camera: Camera, camera_height: float, horizon: int) -> dict:
     labels = result.labels
     with_future = [label for label in labels if label.status != "no_future"]
-    ious = []
-    for label in with_future:
-        if label.status != "ok":
-            continue
-        truth = truth_mask(rotations, translations, camera.scaled(label.mask.shape[1], label.mask.shape[0]), camera_height, label.frame_index, horizon)
-        ious.append(geometry.mask_iou(label.mask, truth))
+    truth = dict(truth_masks(rotations, translations, camera, camera_height, horizon))
+    ious = [geometry.mask_iou(label.mask, truth[label.frame_index]) for label in with_future if label.status == "ok"]
     ious = np.asarray(ious)
     height_error = None
     heights_m = []

@@ -8,9 +8,10 @@ run goes on; `python -m flows.dataset --inputs a.mp4 b.mp4 --store ./data/store`
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 from prefect import flow, get_run_logger, unmapped
-from prefect.futures import as_completed, wait
+from prefect.futures import as_completed
 
 from flows.inputs import list_sources
 from flows.report import VideoRun, publish_report
@@ -20,33 +21,36 @@ from flows.tasks import commit_labels, committed_labels, ingest, label_chunk
 from ghost_tasks.errors import GhostError
 
 
-def failure_reason(state) -> str:
-    """`InputError: bad.mp4: cannot decode` rather than Prefect's state message."""
-    error = state.result(raise_on_failure=False)
-    if isinstance(error, BaseException):
-        return f"{type(error).__name__}: {error}"
-    return state.message or state.name
+def settle(future) -> tuple[Any, str | None]:
+    """(result, None) or (None, "InputError: bad.mp4: ..."): a failure is data, not a crash."""
+    try:
+        return future.result(), None
+    except Exception as error:  # the task's own exception, re-raised by the future
+        return None, f"{type(error).__name__}: {error}"
 
 
-@flow(name="label-videos", log_prints=True)
+@flow(name="label-videos")
 def label_videos(store: str, sources: list[str], labeling: LabelSettings, execution: Execution) -> list[VideoRun]:
     """Runs on the chosen task runner; the caller publishes the artifacts."""
     logger = get_run_logger()
-    settings = labeling.model_copy(update={"threads": execution.colmap_threads(labeling)})
-    config = settings.to_config()
+    config = labeling.model_copy(update={"threads": execution.colmap_threads(labeling)}).to_config()
     chunk_task = label_chunk.with_options(refresh_cache=execution.refresh_cache)
-    ingests = {ingest.submit(source, store, config.frames): source for source in sources}
     runs: dict[str, VideoRun] = {}
+
+    def failed(source: str, reason: str) -> None:
+        runs[source] = VideoRun(source, "failed", reason=reason)
+        logger.warning("%s failed: %s", source, reason)
+
+    ingests = {ingest.submit(source, store, config.frames): source for source in sources}
     labeling_now = []  # (source, ingest result, chunk futures)
-    # Chunks of a video are submitted as soon as its ingest is done, so SfM of the first
+    # A video's chunks are submitted as soon as its ingest is done, so the SfM of one
     # video overlaps the decoding of the next.
     for future in as_completed(list(ingests)):
         source = ingests[future]
-        if not future.state.is_completed():
-            runs[source] = VideoRun(source, "failed", reason=failure_reason(future.state))
-            logger.warning("%s failed: %s", source, runs[source].reason)
+        ingest_result, reason = settle(future)
+        if reason:
+            failed(source, reason)
             continue
-        ingest_result = future.result()
         done = committed_labels(store, ingest_result, config)
         if done is not None:
             runs[source] = VideoRun(source, "already labeled", summary=done)
@@ -56,19 +60,19 @@ def label_videos(store: str, sources: list[str], labeling: LabelSettings, execut
         labeling_now.append((source, ingest_result, chunks))
     commits = {}
     for source, ingest_result, chunks in labeling_now:
-        wait(list(chunks))
-        failed = [chunk.state for chunk in chunks if not chunk.state.is_completed()]
-        if failed:
-            runs[source] = VideoRun(source, "failed", reason=failure_reason(failed[0]))
-            logger.warning("%s failed: %s", source, runs[source].reason)
+        settled = [settle(chunk) for chunk in chunks]
+        reasons = [reason for _, reason in settled if reason]
+        if reasons:
+            failed(source, reasons[0])
             continue
-        commits[commit_labels.submit(store, ingest_result, config, [chunk.result() for chunk in chunks])] = source
+        outcomes = [outcome for outcome, _ in settled]
+        commits[commit_labels.submit(store, ingest_result, config, outcomes)] = source
     for future in as_completed(list(commits)):
-        source = commits[future]
-        if future.state.is_completed():
-            runs[source] = VideoRun(source, "labeled", summary=future.result())
+        summary, reason = settle(future)
+        if reason:
+            failed(commits[future], reason)
         else:
-            runs[source] = VideoRun(source, "failed", reason=failure_reason(future.state))
+            runs[commits[future]] = VideoRun(commits[future], "labeled", summary=summary)
     return [runs[source] for source in sources]
 
 

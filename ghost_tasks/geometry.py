@@ -118,8 +118,9 @@ def _fill(mask: np.ndarray, pixel_polygons: list[np.ndarray]) -> None:
         return
     scale = float(1 << SHIFT_BITS)
     limit = 8.0 * max(mask.shape)  # far outside: clamp only to keep int32 arithmetic sane
+    # COLMAP puts pixel centres at +0.5, OpenCV's fill at integers: shift by half a pixel.
     polygons = [
-        np.round(np.clip(poly, -limit, limit) * scale).astype(np.int32).reshape(-1, 1, 2)
+        np.round(np.clip(poly - 0.5, -limit, limit) * scale).astype(np.int32).reshape(-1, 1, 2)
         for poly in pixel_polygons
         if len(poly) >= 3
     ]

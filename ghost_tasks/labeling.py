@@ -7,6 +7,7 @@ loop; it reads frames from a local scratch folder and returns values, never writ
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +42,7 @@ class ChunkLabels:
     sfm: SfmResult
     heights: dict[int, HeightEstimate]  # per model id
     keyframe_of: np.ndarray  # (stop - start,) keyframe frame index of each chunk frame
+    stage_seconds: dict[str, float]  # wall time per stage, for benchmarks and UI artifacts
 
 
 def label_chunk(
@@ -52,7 +54,17 @@ def label_chunk(
     progress: Callable[[str], None] | None = None,
 ) -> ChunkLabels:
     """Label the owned frames of `chunk`; `frame_paths[i]` is frame `chunk.start + i`."""
-    report = progress or (lambda stage: logger.info("chunk %d: %s", chunk.chunk_index, stage))
+    notify = progress or (lambda stage: logger.info("chunk %d: %s", chunk.chunk_index, stage))
+    stage_seconds: dict[str, float] = {}
+    clock = {"stage": None, "since": time.perf_counter()}
+
+    def report(stage: str) -> None:
+        now = time.perf_counter()
+        if clock["stage"] is not None:
+            stage_seconds[clock["stage"]] = now - clock["since"]
+        clock["stage"], clock["since"] = stage.split(" on ")[0], now
+        notify(stage)
+
     frame_indices = list(range(chunk.start, chunk.stop))
     report("keyframes")
     keyframe_local = select_keyframes(frame_paths, frame_indices, config.keyframes)
@@ -75,7 +87,8 @@ def label_chunk(
         _label_frame(frame_index, num_video_frames, keyframe_of, sfm.models, heights, config)
         for frame_index in range(chunk.start, chunk.own_stop)
     )
-    return ChunkLabels(chunk, labels, sfm, heights, keyframe_local)
+    report("done")
+    return ChunkLabels(chunk, labels, sfm, heights, keyframe_local, stage_seconds)
 
 
 def _label_frame(

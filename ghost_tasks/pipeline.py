@@ -52,6 +52,7 @@ class ChunkOutcome:
     camera_model: str
     notes: tuple[str, ...]
     seconds: float
+    stage_seconds: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -156,10 +157,10 @@ def label_video_chunk(
 
         def report(stage: str) -> None:
             name = next((known for known in stages if stage.startswith(known)), stage)
-            progress(f"chunk {chunk.chunk_index}: {stage}", stages.index(name) if name in stages else 0, len(stages))
+            done = stages.index(name) if name in stages else len(stages)
+            progress(f"chunk {chunk.chunk_index}: {stage}", done, len(stages))
 
         result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, report)
-        progress(f"chunk {chunk.chunk_index}: done", len(stages), len(stages))
         frame_table = store.frames(video_id)
         timestamps = dict(zip(frame_table["frame_index"].to_pylist(), frame_table["timestamp_s"].to_pylist()))
         rows = [
@@ -190,6 +191,7 @@ def label_video_chunk(
         camera_model=result.sfm.camera_model,
         notes=result.sfm.notes,
         seconds=time.perf_counter() - started,
+        stage_seconds=dict(result.stage_seconds),
     )
 
 

@@ -27,6 +27,10 @@ import numpy as np
 from ghost_tasks import geometry
 from ghost_tasks.camera import Camera, max_valid_radius
 from ghost_tasks.errors import GhostError
+from ghost_tasks.config import MaskConfig
+
+# Truth is drawn with the labels' ribbon settings, so only poses and heights differ.
+MASK_CONFIG = MaskConfig()
 
 logger = logging.getLogger(__name__)
 
@@ -410,10 +414,10 @@ def truth_masks(
             translations[index],
             track,
             down[window],
-            0.75 * camera_height,
+            0.5 * MASK_CONFIG.width_factor * camera_height,
             camera,
-            near=1e-3 * camera_height,
-            max_step=0.1 * camera_height,
+            near=MASK_CONFIG.near_fraction * camera_height,
+            max_step=MASK_CONFIG.step_fraction * camera_height,
         )
         yield index, mask
 

@@ -146,5 +146,5 @@ def run_export(args: argparse.Namespace) -> int:
 
     store = open_store(args.store or default_store())
     written = store.export(args.out, version=args.label_version)
-    print(f"exported {len(written)} video(s) to {args.out}")
+    print(f"exported {len(written)} files to {args.out}")
     return 0

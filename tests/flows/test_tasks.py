@@ -1,0 +1,140 @@
+"""Retry, cache, inbox and runner behaviour without SfM (fakes stand in for the pipeline)."""
+
+from __future__ import annotations
+
+import pytest
+from prefect import flow
+
+from flows import tasks
+from flows.cli import main
+from flows.inputs import inbox_sources
+from flows.runners import build_task_runner
+from flows.settings import Execution, LabelSettings
+from ghost_tasks.errors import GhostError, InputError
+from ghost_tasks.frames import Chunk
+from ghost_tasks.pipeline import ChunkOutcome, IngestResult
+
+
+@pytest.mark.parametrize(
+    ("error", "transient"),
+    [
+        (ConnectionResetError("peer"), True),
+        (TimeoutError("slow"), True),
+        (OSError(5, "I/O error"), True),
+        (FileNotFoundError("gone"), False),
+        (InputError("bad.mp4: not a readable video"), False),
+        (GhostError("bad setting"), False),
+        (ValueError("bug"), False),
+    ],
+)
+def test_only_transient_errors_are_retried(error, transient):
+    assert tasks.is_transient(error) is transient
+
+
+def test_transient_ingest_error_is_retried_and_input_error_is_not(monkeypatch):
+    calls = []
+
+    def flaky_ingest(source_uri, store_uri, frames, progress):
+        calls.append(source_uri)
+        if source_uri == "bad.mp4":
+            raise InputError("bad.mp4: not a readable video")
+        if calls.count(source_uri) == 1:
+            raise ConnectionResetError("S3 hung up")
+        return IngestResult("video-0", store_uri, source_uri, 30, (), False)
+
+    monkeypatch.setattr(tasks.pipeline, "ingest_video", flaky_ingest)
+    fast_ingest = tasks.ingest.with_options(retry_delay_seconds=0, retry_jitter_factor=None)
+
+    @flow
+    def ingest_both():
+        good, bad = fast_ingest.submit("good.mp4", "memory://s", None), fast_ingest.submit("bad.mp4", "memory://s", None)
+        return good.result().num_frames, bad.state.is_failed() or bad.wait() or True
+
+    assert ingest_both()[0] == 30
+    assert calls.count("good.mp4") == 2 and calls.count("bad.mp4") == 1
+
+
+def test_chunk_results_are_cached_by_video_and_label_version(monkeypatch):
+    calls = []
+
+    def fake_label(store_uri, video_id, chunk, num_frames, config, progress):
+        calls.append((video_id, config.label_version))
+        progress("chunk 0: sfm", 1, 4)
+        return ChunkOutcome(video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1)
+
+    monkeypatch.setattr(tasks.pipeline, "label_video_chunk", fake_label)
+    chunk = Chunk(chunk_index=0, start=0, own_stop=30, stop=30)
+    config, other = LabelSettings().to_config(), LabelSettings(fps=5).to_config()
+
+    @flow
+    def label_once(video_id: str, refresh: bool = False, version_fps: float = 10.0):
+        use = config if version_fps == 10.0 else other
+        return tasks.label_chunk.with_options(refresh_cache=refresh)(f"memory://cache-{id(calls)}", video_id, chunk, 30, use, return_state=True)
+
+    assert label_once("video-x").name == "Completed"
+    assert label_once("video-x").name == "Cached"
+    assert label_once("video-y").name == "Completed"  # other content
+    assert label_once("video-x", version_fps=5.0).name == "Completed"  # other label version
+    assert label_once("video-x", refresh=True).name == "Completed"
+    assert len(calls) == 4
+
+
+def test_inbox_lists_a_folder_or_a_glob(tmp_path):
+    (tmp_path / "a.mp4").write_bytes(b"a")
+    (tmp_path / "b.MOV").write_bytes(b"b")
+    (tmp_path / "frames").mkdir()  # an image folder is a video too
+    (tmp_path / ".partial").write_bytes(b"")
+    assert inbox_sources(str(tmp_path)) == [str(tmp_path / name) for name in ("a.mp4", "b.MOV", "frames")]
+    assert inbox_sources(str(tmp_path / "*.mp4")) == [str(tmp_path / "a.mp4")]
+    with pytest.raises(InputError):
+        inbox_sources(str(tmp_path / "a.mp4"))
+
+
+def test_inbox_on_s3(monkeypatch):
+    moto_server = pytest.importorskip("moto.server")
+    pytest.importorskip("s3fs")
+    import boto3
+
+    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+    server.start()
+    try:
+        host, port = server.get_host_and_port()
+        endpoint = f"http://{host}:{port}"
+        for key, value in {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing",
+                           "AWS_DEFAULT_REGION": "us-east-1", "AWS_ENDPOINT_URL": endpoint}.items():
+            monkeypatch.setenv(key, value)
+        s3 = boto3.client("s3", endpoint_url=endpoint)
+        s3.create_bucket(Bucket="inbox")
+        for key in ("2024/a.mp4", "2024/b.mp4", "2024/notes.txt"):
+            s3.put_object(Bucket="inbox", Key=key, Body=b"x")
+        assert inbox_sources("s3://inbox/2024/*.mp4") == ["s3://inbox/2024/a.mp4", "s3://inbox/2024/b.mp4"]
+    finally:
+        server.stop()
+
+
+def test_missing_ray_is_one_clear_error():
+    pytest.importorskip("prefect_dask")
+    try:
+        import prefect_ray  # noqa: F401
+
+        pytest.skip("prefect-ray is installed")
+    except ImportError:
+        pass
+    with pytest.raises(GhostError, match=r"pip install -e '\.\[ray\]'"):
+        build_task_runner(Execution(runner="ray"))
+
+
+def test_cluster_runner_refuses_the_ephemeral_server():
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings(updates={PREFECT_API_URL: None}):
+        with pytest.raises(GhostError, match="make serve"):
+            build_task_runner(Execution(runner="dask"))
+    assert type(build_task_runner(Execution(max_workers=3))).__name__ == "ThreadPoolTaskRunner"
+
+
+def test_cli_maps_flags_to_the_label_config(capsys):
+    assert LabelSettings(size="native", fps=5).to_config().frames.size is None
+    assert main(["dataset", "--store", "memory://x", "--size", "12x"]) == 2
+    assert "size must be WxH" in capsys.readouterr().err
+    assert main(["dataset", "--store", "memory://x", "--runner", "ray"]) == 2
