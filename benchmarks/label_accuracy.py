@@ -127,7 +127,7 @@ def bench_synthetic(sfm_overrides: dict, size: str) -> dict:
     for name, settings in SYNTH_CLIPS.items():
         with tempfile.TemporaryDirectory() as scratch:
             clip_dir = Path(scratch) / name
-            write_synthetic_clip(clip_dir, SynthConfig(width=width, height=height, **settings))
+            write_synthetic_clip(clip_dir, SynthConfig(width=width, height=height, **settings), progress=False)
             truth = json.loads((clip_dir / "truth.json").read_text())
             rotations, translations = kitti_poses(clip_dir / "poses.txt")
             camera = Camera(truth["camera"]["model"], truth["width"], truth["height"], tuple(truth["camera"]["params"]))

@@ -43,9 +43,9 @@ def _model_from(args: argparse.Namespace, model: type[BaseModel]) -> BaseModel:
 
 
 def _add_store(parser: argparse.ArgumentParser) -> None:
-    from ghost_tasks.cli.label import default_store
+    from ghost_tasks.cli.label import add_store_argument
 
-    parser.add_argument("--store", default=default_store(), help="store URI (default: $GHOST_STORE or ./data/store)")
+    add_store_argument(parser)
 
 
 def _config_json(text: str) -> dict:

@@ -110,6 +110,7 @@ def label_chunk(store_uri: str, video_id: str, chunk: Chunk, num_frames: int, co
     """SfM, camera height, masks and QC for one chunk; writes an uncommitted label shard."""
     progress = ProgressArtifact(f"{video_id} chunk {chunk.chunk_index}", step=1.0)
     outcome = pipeline.label_video_chunk(store_uri, video_id, chunk, num_frames, config, progress)
+    progress("done", 1, 1)
     get_run_logger().info("%s chunk %d: %s in %.0f s", video_id, chunk.chunk_index, outcome.counts, outcome.seconds)
     return outcome
 

@@ -155,10 +155,15 @@ def label_video_chunk(
         frames_dir = Path(scratch) / "frames"
         paths = [Path(path) for path in store.materialize_frames(video_id, chunk.start, chunk.stop, frames_dir)]
 
+        reached = {"done": 0}
+
         def report(stage: str) -> None:
-            name = next((known for known in stages if stage.startswith(known)), stage)
-            done = stages.index(name) if name in stages else len(stages)
-            progress(f"chunk {chunk.chunk_index}: {stage}", done, len(stages))
+            if stage == "done":
+                reached["done"] = len(stages)
+            else:
+                known = next((index for index, name in enumerate(stages) if stage.startswith(name)), None)
+                reached["done"] = max(reached["done"], known if known is not None else 0)
+            progress(f"chunk {chunk.chunk_index}: {stage}", reached["done"], len(stages))
 
         result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, report)
         frame_table = store.frames(video_id)

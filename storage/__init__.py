@@ -15,6 +15,7 @@ _EXPORTS = {
     "open_store": "storage.store",
     "Store": "storage.store",
     "DEFAULT_STORE": "storage.names",
+    "default_store_uri": "storage.names",
     "GC_GRACE_S": "storage.names",
     "SCHEMA_VERSION": "storage.names",
     "check_label_version": "storage.names",

@@ -13,6 +13,13 @@ import unicodedata
 from ghost_tasks.errors import InputError
 
 DEFAULT_STORE = "./data/store"
+
+
+def default_store_uri() -> str:
+    """The store every command uses unless told otherwise: $GHOST_STORE, else ./data/store."""
+    import os
+
+    return os.environ.get("GHOST_STORE", DEFAULT_STORE)
 # A writer stages chunks for as long as labelling a video takes (hours for long videos);
 # gc leaves younger unreferenced shards alone so it never deletes a live writer's work.
 GC_GRACE_S = 86400.0

@@ -19,6 +19,7 @@ SUBCOMMAND_MODULES = (
     "ghost_tasks.cli.store",  # store info|verify|gc
     "ghost_tasks.cli.train",  # train, predict
     "ghost_tasks.cli.evaluate",  # eval-gt, evaluate
+    "ghost_tasks.cli.flow",  # flow dataset|relabel|train|evaluate (Prefect)
 )
 
 
@@ -44,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
         level=logging.DEBUG if args.debug else logging.INFO,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    if not args.debug:
+        logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per Prefect API call
     try:
         return int(args.func(args) or 0)
     except GhostError as error:

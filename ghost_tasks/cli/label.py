@@ -14,12 +14,10 @@ from ghost_tasks.errors import GhostError
 logger = logging.getLogger(__name__)
 
 
-def default_store() -> str:
-    return os.environ.get("GHOST_STORE", "./data/store")
-
-
 def add_store_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--store", default=None, help="store URI (default: $GHOST_STORE or ./data/store)")
+    from storage.names import default_store_uri
+
+    parser.add_argument("--store", default=default_store_uri(), help="store URI (default: $GHOST_STORE or ./data/store)")
 
 
 def register(subparsers) -> None:
@@ -111,7 +109,7 @@ def run_label(args: argparse.Namespace) -> int:
     from ghost_tasks.pipeline import label_video
 
     config = config_from_args(args)
-    store_uri = args.store or default_store()
+    store_uri = args.store
     failures = 0
     for source in args.inputs:
         name = os.path.basename(source.rstrip("/")) or source
@@ -144,7 +142,7 @@ def run_label(args: argparse.Namespace) -> int:
 def run_export(args: argparse.Namespace) -> int:
     from storage import open_store
 
-    store = open_store(args.store or default_store())
+    store = open_store(args.store)
     written = store.export(args.out, version=args.label_version)
     print(f"exported {len(written)} files to {args.out}")
     return 0

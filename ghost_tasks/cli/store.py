@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
-
-
-def _default_store(fallback: str) -> str:
-    return os.environ.get("GHOST_STORE", fallback)
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -61,7 +56,7 @@ def _size(count: int) -> str:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from storage.names import DEFAULT_STORE, GC_GRACE_S  # noqa: PLC0415 (light: no pyarrow)
+    from storage.names import GC_GRACE_S, default_store_uri  # noqa: PLC0415 (light: no pyarrow)
 
     parser = subparsers.add_parser("store", help="inspect, verify and clean a shard store")
     commands = parser.add_subparsers(dest="store_command", required=True)
@@ -71,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ("gc", _gc, "remove temp files and unreferenced shards left by crashed writers"),
     ):
         command = commands.add_parser(name, help=text, description=text)
-        command.add_argument("--store", default=_default_store(DEFAULT_STORE), help="store URI (default: $GHOST_STORE or ./data/store)")
+        command.add_argument("--store", default=default_store_uri(), help="store URI (default: $GHOST_STORE or ./data/store)")
         command.set_defaults(func=handler)
         if name == "gc":
             command.add_argument(

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import argparse
 import logging
-import re
 import time
 
 from ghost_tasks.errors import GhostError
 
 logger = logging.getLogger(__name__)
 
-_SIZE = re.compile(r"^(\d+)x(\d+)$")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -45,19 +43,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run_synth)
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """`640x360` -> (640, 360)."""
-    match = _SIZE.match(text.strip())
-    if not match:
-        raise GhostError(f"--size must look like 640x360, got {text!r}")
-    return int(match.group(1)), int(match.group(2))
-
-
 def run_synth(args: argparse.Namespace) -> int:
     from ghost_tasks.synth import SynthConfig
     from storage.synthetic import write_synthetic_clip
 
-    width, height = parse_size(args.size)
+    from ghost_tasks.config import parse_size
+
+    size = parse_size(args.size)
+    if size is None:
+        raise GhostError("--size must be WxH for a synthetic clip (there is no native size)")
+    width, height = size
     config = SynthConfig(
         frames=args.frames,
         fps=args.fps,

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -27,10 +26,11 @@ SIZE_MULTIPLE = 32  # paper, Pre-training: both sides divisible by 32 (five enco
 
 def parse_size(text: str) -> tuple[int, int]:
     """'1280x704' -> (1280, 704), width first; both sides must be positive multiples of 32."""
-    match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-    if not match:
-        raise InputError(f"bad size {text!r}: expected WIDTHxHEIGHT, e.g. 1280x704")
-    size = (int(match[1]), int(match[2]))
+    from ghost_tasks.config import parse_size as parse_box
+
+    size = parse_box(text)
+    if size is None:
+        raise InputError("training needs a size WxH (multiples of 32), not 'native'")
     check_size(size)
     return size
 

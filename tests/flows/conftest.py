@@ -45,6 +45,14 @@ def task_runs(tag: str) -> list:
         return client.read_task_runs(task_run_filter=TaskRunFilter(tags=TaskRunFilterTags(all_=[tag])))
 
 
+def dask_task_names(address: str) -> set[str]:
+    """Functions the Dask scheduler has run tasks of (prefect-dask keys them by function name)."""
+    import distributed
+
+    with distributed.Client(address) as client:
+        return set(client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.task_prefixes)))
+
+
 def chunk_runs(tag: str) -> list:
     return [run for run in task_runs(tag) if run.name.startswith("label ")]
 

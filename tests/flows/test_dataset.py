@@ -11,7 +11,7 @@ from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey
 
 from flows.settings import Execution
 from storage import open_store
-from tests.flows.conftest import LABELING, THREADS, chunk_runs, render_clip, task_runs
+from tests.flows.conftest import LABELING, THREADS, chunk_runs, dask_task_names, render_clip, task_runs
 
 
 def by_name(result: dict) -> dict:
@@ -70,6 +70,7 @@ def test_relabel_on_dask_labels_only_the_new_clip(labeled_store, inbox, dask_add
     assert videos["c.mp4"]["status"] == "labeled"
     [chunk] = chunk_runs("relabel")
     assert chunk.state_name == "Completed" and videos["c.mp4"]["summary"]["video_id"] in chunk.name
+    assert {"ingest", "label_chunk"} <= dask_task_names(dask_address)  # SfM ran on a Dask worker
     store = open_store(labeled_store["store"])
     assert len(store.videos()) == 3 and store.verify() == []
 
