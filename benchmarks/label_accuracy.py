@@ -28,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from ghost_tasks import geometry  # noqa: E402
 from ghost_tasks.camera import Camera  # noqa: E402
-from ghost_tasks.config import LabelConfig, SfmConfig  # noqa: E402
+from ghost_tasks.config import LabelConfig, QcConfig, SfmConfig  # noqa: E402
 from ghost_tasks.frames import Chunk  # noqa: E402
 from ghost_tasks.labeling import ChunkLabels, label_chunk  # noqa: E402
 from ghost_tasks.synth import truth_masks  # noqa: E402
@@ -57,6 +57,8 @@ def score(result: ChunkLabels, rotations, translations, camera: Camera, camera_h
     labels = result.labels
     with_future = [label for label in labels if label.status != "no_future"]
     truth = dict(truth_masks(rotations, translations, camera, camera_height, horizon))
+    # Frames whose true path is visible at all (a car stopping short of the visible road has none).
+    visible = [label for label in with_future if label.frame_index in truth and np.count_nonzero(truth[label.frame_index]) >= QcConfig().min_mask_fraction * truth[label.frame_index].size]
     ious = [geometry.mask_iou(label.mask, truth[label.frame_index]) for label in with_future if label.status == "ok"]
     ious = np.asarray(ious)
     height_error = None
@@ -78,6 +80,8 @@ def score(result: ChunkLabels, rotations, translations, camera: Camera, camera_h
         "mean_iou": float(ious.mean()) if ious.size else 0.0,
         "p10_iou": float(np.percentile(ious, 10)) if ious.size else 0.0,
         "yield": len(ious) / max(len(with_future), 1),
+        "yield_visible": sum(label.status == "ok" for label in visible) / max(len(visible), 1),
+        "frames_visible": len(visible),
         "ok_frames": int(len(ious)),
         "frames_with_future": len(with_future),
         "height_m_after_scale_alignment": heights_m,
@@ -113,18 +117,19 @@ def bench_kitti(frame_count: int, modes: list[str], sfm_overrides: dict) -> dict
         out[mode] = score(result, rotations, translations, camera, KITTI_HEIGHT, config.horizon_frames)
         out[mode]["seconds"] = seconds
         print(f"KITTI-03 {mode:13s} IoU {out[mode]['mean_iou']:.3f} (p10 {out[mode]['p10_iou']:.3f}) "
-              f"yield {out[mode]['yield']:.1%} height err {out[mode]['height_relative_error']} "
+              f"yield {out[mode]['yield']:.1%} (visible path {out[mode]['yield_visible']:.1%}) height err {out[mode]['height_relative_error']} "
               f"model {out[mode]['camera_model']} {seconds:.0f}s", flush=True)
     return out
 
 
-def bench_synthetic(sfm_overrides: dict, size: str) -> dict:
+def bench_synthetic(sfm_overrides: dict, size: str, clips: list[str]) -> dict:
     from ghost_tasks.synth import SynthConfig
     from storage.synthetic import write_synthetic_clip
 
     out = {}
     width, height = (int(value) for value in size.split("x"))
-    for name, settings in SYNTH_CLIPS.items():
+    for name in clips:
+        settings = SYNTH_CLIPS[name]
         with tempfile.TemporaryDirectory() as scratch:
             clip_dir = Path(scratch) / name
             write_synthetic_clip(clip_dir, SynthConfig(width=width, height=height, **settings), progress=False)
@@ -146,7 +151,7 @@ def bench_synthetic(sfm_overrides: dict, size: str) -> dict:
             out[name] = score(result, rotations, translations, camera, truth["camera_height"], config.horizon_frames)
             out[name]["seconds"] = seconds
             print(f"synthetic {name:16s} IoU {out[name]['mean_iou']:.3f} (p10 {out[name]['p10_iou']:.3f}) "
-                  f"yield {out[name]['yield']:.1%} height err {out[name]['height_relative_error']} {seconds:.0f}s", flush=True)
+                  f"yield {out[name]['yield']:.1%} (visible path {out[name]['yield_visible']:.1%}) height err {out[name]['height_relative_error']} {seconds:.0f}s", flush=True)
     return out
 
 
@@ -158,13 +163,14 @@ def main() -> None:
     parser.add_argument("--camera-model", default="auto")
     parser.add_argument("--mapper", default="incremental")
     parser.add_argument("--synth-size", default="640x360")
+    parser.add_argument("--clips", default=",".join(SYNTH_CLIPS), help="synthetic clips to run")
     parser.add_argument("--json", type=Path, default=RESULTS / "label_accuracy.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     overrides = {"camera_model": args.camera_model, "mapper": args.mapper}
     results: dict = {"settings": vars(args) | {"json": str(args.json)}}
     if args.only in (None, "synthetic"):
-        results["synthetic"] = bench_synthetic(overrides, args.synth_size)
+        results["synthetic"] = bench_synthetic(overrides, args.synth_size, args.clips.split(","))
     if args.only in (None, "kitti"):
         results["kitti_03"] = bench_kitti(args.kitti_frames, args.modes.split(","), overrides)
     args.json.parent.mkdir(parents=True, exist_ok=True)

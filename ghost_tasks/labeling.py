@@ -18,7 +18,7 @@ from ghost_tasks.camera_height import HeightEstimate, estimate_camera_height
 from ghost_tasks.config import LabelConfig
 from ghost_tasks.frames import Chunk
 from ghost_tasks.keyframes import select_keyframes
-from ghost_tasks.masks import FutureTrack, future_track, render_trajectory_mask
+from ghost_tasks.masks import FutureTrack, ends_below_view, future_track, render_trajectory_mask
 from ghost_tasks.qc import classify_before_mask, classify_mask
 from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct
 
@@ -106,7 +106,7 @@ def _label_frame(
     mask = None
     if status is None:
         mask = render_trajectory_mask(track, camera_height, model, config.masks)
-        status = classify_mask(frame_index, mask, config.qc)
+        status = classify_mask(frame_index, mask, ends_below_view(track, camera_height, model), config.qc)
     return FrameLabel(
         frame_index=frame_index,
         status=status.status,

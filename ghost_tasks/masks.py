@@ -79,3 +79,13 @@ def render_trajectory_mask(
         near=config.near_fraction * camera_height,
         max_step=config.step_fraction * camera_height,
     )
+
+
+def ends_below_view(track: FutureTrack, camera_height: float, model: SparseModel) -> bool:
+    """Whether the path's last ground point is ahead of the camera but under the image."""
+    from ghost_tasks.camera import project_points
+
+    down = track.rotation[1, :]
+    end = geometry.ground_track(track.centers[-1:], down, camera_height)
+    pixels, valid = project_points(model.camera, end @ track.rotation.T + track.translation)
+    return bool(valid[0] and pixels[0, 1] >= model.camera.height)

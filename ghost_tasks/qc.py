@@ -48,12 +48,18 @@ def classify_before_mask(
     return None
 
 
-def classify_mask(frame_index: int, mask: np.ndarray, config: QcConfig) -> FrameStatus:
-    """A moving frame is ok only if its ribbon lands in the image."""
+def classify_mask(frame_index: int, mask: np.ndarray, ends_below_view: bool, config: QcConfig) -> FrameStatus:
+    """A moving frame is ok only if its ribbon lands in the image.
+
+    A short path that ends before the first visible metre of road (a car creeping to a stop)
+    is a legitimate stop, not a null frame: its true mask is empty too.
+    """
     fraction = float(np.count_nonzero(mask)) / mask.size
-    if fraction < config.min_mask_fraction:
-        return FrameStatus(frame_index, "null", "trajectory projects outside the image")
-    return FrameStatus(frame_index, "ok", "")
+    if fraction >= config.min_mask_fraction:
+        return FrameStatus(frame_index, "ok", "")
+    if ends_below_view:
+        return FrameStatus(frame_index, "stationary", "path ends before the visible road")
+    return FrameStatus(frame_index, "null", "trajectory projects outside the image")
 
 
 def summarize(counts: dict[str, int], heights: dict[str, float | None], notes: list[str]) -> dict:

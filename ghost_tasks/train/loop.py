@@ -156,7 +156,18 @@ def make_loader(dataset: Any, batch_size: int, workers: int, cuda: bool, shuffle
     """A DataLoader of uint8 batches; `shuffle` is a torch.Generator for training, None for validation."""
     from torch.utils.data import DataLoader
 
-    extra = {"persistent_workers": True, "prefetch_factor": 4, "worker_init_fn": _single_threaded_worker} if workers > 0 else {}
+    # Spawned, not forked: a fork of a process that already runs OpenMP/Prefect/Dask threads
+    # deadlocked in the worker's first torch call (seen in the test suite after the flow tests).
+    extra = (
+        {
+            "persistent_workers": True,
+            "prefetch_factor": 4,
+            "worker_init_fn": _single_threaded_worker,
+            "multiprocessing_context": "spawn",
+        }
+        if workers > 0
+        else {}
+    )
     return DataLoader(
         dataset,
         batch_size=batch_size,

@@ -63,9 +63,19 @@ def test_qc_statuses(straight_drive):
     assert _status(45, 200, sparser, 1.5).status == "null"
 
     empty = np.zeros((360, 640), dtype=np.uint8)
-    assert classify_mask(0, empty, QcConfig()).status == "null"
+    assert classify_mask(0, empty, False, QcConfig()).status == "null"
+    assert classify_mask(0, empty, True, QcConfig()).status == "stationary"
     full = np.full((360, 640), 255, dtype=np.uint8)
-    assert classify_mask(0, full, QcConfig()).status == "ok"
+    assert classify_mask(0, full, False, QcConfig()).status == "ok"
+
+
+def test_creeping_to_a_stop_is_stationary_not_null(straight_drive, pinhole):
+    """1 unit in 50 frames (> 0.5 x height) ends under the image: nothing visible to label."""
+    model = straight_drive(frames=60)
+    slow = model.__class__(**{**model.__dict__, "translations": model.translations * 0.02})
+    heights = {0: HeightEstimate(1.5, {}, 0, 0.0, 1.0)}
+    label = _label_frame(0, 100, np.arange(60), (slow,), heights, LabelConfig())
+    assert label.status == "stationary" and label.reason == "path ends before the visible road"
 
 
 def test_a_track_that_leaves_the_view_is_null(straight_drive):
