@@ -16,6 +16,7 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
 
 from flows.tasks import RETRY_OPTIONS
+from ghost_tasks.overlays import overlay_preview
 from ghost_tasks.pipeline import VideoSummary, summary_dict
 
 OVERLAY_WIDTH = 320  # pixels; ~15 KB per JPEG preview
@@ -59,28 +60,6 @@ def table_row(run: VideoRun) -> dict:
     }
 
 
-def mask_preview(store, video_id: str, version: str, frame_index: int) -> bytes | None:
-    """A frame with its path mask in red, as JPEG bytes (None when the frame has no mask).
-
-    Presentation only; candidate to move next to the store's readers (see docs/orchestration.md)."""
-    import cv2
-    import numpy as np
-
-    from ghost_tasks.train.predict import overlay_red
-
-    mask_png = store.read_mask(video_id, version, frame_index)
-    if mask_png is None:
-        return None
-    frame = cv2.imdecode(np.frombuffer(store.read_frame(video_id, frame_index), np.uint8), cv2.IMREAD_COLOR)
-    mask = cv2.imdecode(np.frombuffer(mask_png, np.uint8), cv2.IMREAD_GRAYSCALE)
-    height = round(frame.shape[0] * OVERLAY_WIDTH / frame.shape[1])
-    frame = cv2.resize(frame, (OVERLAY_WIDTH, height), interpolation=cv2.INTER_AREA)
-    mask = cv2.resize(mask, (OVERLAY_WIDTH, height), interpolation=cv2.INTER_NEAREST)
-    blended = overlay_red(frame[..., ::-1], (mask > 0).astype(np.float32))[..., ::-1]
-    ok, encoded = cv2.imencode(".jpg", np.ascontiguousarray(blended), [cv2.IMWRITE_JPEG_QUALITY, 80])
-    return encoded.tobytes() if ok else None
-
-
 def _overlay_markdown(store, summary: VideoSummary) -> list[str]:
     rows = store.label_rows(summary.video_id, summary.label_version)
     ok_frames = [index for index, status in zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist()) if status == "ok"]
@@ -89,8 +68,9 @@ def _overlay_markdown(store, summary: VideoSummary) -> list[str]:
     picks = sorted({ok_frames[(2 * k + 1) * len(ok_frames) // (2 * OVERLAYS_PER_VIDEO)] for k in range(OVERLAYS_PER_VIDEO)})
     lines = []
     for frame_index in picks:
-        jpeg = mask_preview(store, summary.video_id, summary.label_version, frame_index)
-        if jpeg is not None:
+        mask_png = store.read_mask(summary.video_id, summary.label_version, frame_index)
+        if mask_png is not None:
+            jpeg = overlay_preview(store.read_frame(summary.video_id, frame_index), mask_png, OVERLAY_WIDTH)
             data = base64.b64encode(jpeg).decode()
             lines.append(f"![{summary.video_id} frame {frame_index}](data:image/jpeg;base64,{data})")
     return [f"### {_name(summary.source_uri)} (`{summary.video_id}`)", "", " ".join(lines), ""] if lines else []

@@ -13,7 +13,7 @@ import os
 from dataclasses import dataclass, field
 
 from ghost_tasks import __version__
-from ghost_tasks.errors import GhostError
+from ghost_tasks.errors import InputError
 
 CAMERA_MODEL_CHOICES = (
     "auto",
@@ -142,7 +142,7 @@ def parse_size(text: str) -> tuple[int, int] | None:
     try:
         width, height = (int(part) for part in text.lower().split("x"))
     except ValueError:
-        raise GhostError(f"--size must be WxH (e.g. 1280x720) or 'native', got {text!r}") from None
+        raise InputError(f"--size must be WxH (e.g. 1280x720) or 'native', got {text!r}") from None
     if width <= 0 or height <= 0:
-        raise GhostError(f"size must be positive, got {text!r}")
+        raise InputError(f"--size must be positive, got {text!r}")
     return width, height

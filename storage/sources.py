@@ -1,4 +1,4 @@
-"""Input videos on any fsspec URL: a local path to read and a content digest to name them by.
+"""Input videos on any fsspec URL: an inbox listing, a local path to read and a content digest.
 
 Decoders (OpenCV, COLMAP) need local files, so remote sources are copied into a scratch
 folder that disappears with the context; local paths are read in place.
@@ -49,6 +49,28 @@ def local_source(uri: str) -> Iterator[Path]:
         target = Path(scratch) / Path(remote_path.rstrip("/")).name
         filesystem.get(remote_path, str(target), recursive=is_folder)
         yield target
+
+
+def _listed_uri(filesystem, path: str) -> str:
+    """Local paths stay plain paths (readable in logs); remote ones keep their protocol."""
+    if is_local(filesystem.unstrip_protocol(path)):
+        return path
+    return filesystem.unstrip_protocol(path)
+
+
+def list_inbox(inbox: str) -> list[str]:
+    """Each entry of a folder, or each match of a glob (`s3://bucket/inbox/*.mp4`), sorted.
+
+    A folder of images is one video, so folders count as entries; hidden names do not."""
+    filesystem, path = fsspec.core.url_to_fs(inbox)
+    if any(magic in path for magic in "*?["):
+        paths = filesystem.glob(path)
+    elif filesystem.isdir(path):
+        paths = filesystem.ls(path, detail=False)
+    else:
+        raise InputError(f"inbox {inbox}: not a folder and not a glob")
+    names = [p for p in paths if not p.rstrip("/").rsplit("/", 1)[-1].startswith(".")]
+    return sorted(_listed_uri(filesystem, p) for p in names)
 
 
 def content_digest(path: Path) -> str:

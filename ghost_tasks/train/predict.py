@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
+from ghost_tasks.overlays import overlay_red
 from ghost_tasks.train.checkpoint import load_checkpoint
 from ghost_tasks.train.config import TrainConfig
 from ghost_tasks.train.data import resize, to_model_input
@@ -27,7 +28,6 @@ logger = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"}
 VIDEO_SUFFIXES = {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"}
-OVERLAY_ALPHA = 0.5  # red blended in proportion to p, at most half over the frame
 
 
 def load_model(checkpoint_path: str | Path, device: str = "auto") -> tuple[torch.nn.Module, tuple[int, int], torch.device]:
@@ -150,15 +150,6 @@ def predict_path(input_path: str | Path, checkpoint_path: str | Path, out_dir: s
     if not any(p.suffix == ".png" for p in written):
         raise InputError(f"video {source} has no readable frames")
     return written
-
-
-def overlay_red(frame: np.ndarray, prob: np.ndarray) -> np.ndarray:
-    """RGB frame with pure red blended in where the path is likely (alpha = OVERLAY_ALPHA * p)."""
-    import numpy as np
-
-    alpha = (OVERLAY_ALPHA * prob)[..., None]
-    red = np.array((255, 0, 0), dtype=np.float32)
-    return np.round(frame * (1 - alpha) + red * alpha).astype(np.uint8)
 
 
 def _with_frames(loaded: Any, frames: Iterable[np.ndarray]) -> Iterator[tuple[np.ndarray, np.ndarray]]:

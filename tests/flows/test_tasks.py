@@ -1,4 +1,4 @@
-"""Retry, cache, inbox and runner behaviour without SfM (fakes stand in for the pipeline)."""
+"""Retry, cache and runner behaviour without SfM (fakes stand in for the pipeline)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ from prefect import flow
 
 from flows import tasks
 from flows.cli import main
-from flows.inputs import inbox_sources
 from flows.runners import build_task_runner
 from flows.settings import Execution, LabelSettings
 from ghost_tasks.errors import GhostError, InputError
@@ -77,39 +76,6 @@ def test_chunk_results_are_cached_by_video_and_label_version(monkeypatch):
     assert label_once("video-x", version_fps=5.0).name == "Completed"  # other label version
     assert label_once("video-x", refresh=True).name == "Completed"
     assert len(calls) == 4
-
-
-def test_inbox_lists_a_folder_or_a_glob(tmp_path):
-    (tmp_path / "a.mp4").write_bytes(b"a")
-    (tmp_path / "b.MOV").write_bytes(b"b")
-    (tmp_path / "frames").mkdir()  # an image folder is a video too
-    (tmp_path / ".partial").write_bytes(b"")
-    assert inbox_sources(str(tmp_path)) == [str(tmp_path / name) for name in ("a.mp4", "b.MOV", "frames")]
-    assert inbox_sources(str(tmp_path / "*.mp4")) == [str(tmp_path / "a.mp4")]
-    with pytest.raises(InputError):
-        inbox_sources(str(tmp_path / "a.mp4"))
-
-
-def test_inbox_on_s3(monkeypatch):
-    moto_server = pytest.importorskip("moto.server")
-    pytest.importorskip("s3fs")
-    import boto3
-
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
-    server.start()
-    try:
-        host, port = server.get_host_and_port()
-        endpoint = f"http://{host}:{port}"
-        for key, value in {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing",
-                           "AWS_DEFAULT_REGION": "us-east-1", "AWS_ENDPOINT_URL": endpoint}.items():
-            monkeypatch.setenv(key, value)
-        s3 = boto3.client("s3", endpoint_url=endpoint)
-        s3.create_bucket(Bucket="inbox")
-        for key in ("2024/a.mp4", "2024/b.mp4", "2024/notes.txt"):
-            s3.put_object(Bucket="inbox", Key=key, Body=b"x")
-        assert inbox_sources("s3://inbox/2024/*.mp4") == ["s3://inbox/2024/a.mp4", "s3://inbox/2024/b.mp4"]
-    finally:
-        server.stop()
 
 
 def test_missing_ray_is_one_clear_error():

@@ -1,8 +1,11 @@
+import uuid
+
 import fsspec
 import pytest
 
 from ghost_tasks.errors import InputError
-from storage.sources import content_digest, local_source
+from storage.sources import content_digest, list_inbox, local_source
+from tests.storage.conftest import BUCKET
 
 
 def test_remote_file_is_copied_locally_and_digest_is_stable(tmp_path):
@@ -35,3 +38,24 @@ def test_remote_folder_and_missing_inputs(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         with local_source(str(tmp_path / "missing.mp4")):
             pass
+
+
+def test_inbox_lists_a_folder_or_a_glob(tmp_path):
+    (tmp_path / "a.mp4").write_bytes(b"a")
+    (tmp_path / "b.MOV").write_bytes(b"b")
+    (tmp_path / "frames").mkdir()  # an image folder is a video too
+    (tmp_path / ".partial").write_bytes(b"")
+    assert list_inbox(str(tmp_path)) == [str(tmp_path / name) for name in ("a.mp4", "b.MOV", "frames")]
+    assert list_inbox(str(tmp_path / "*.mp4")) == [str(tmp_path / "a.mp4")]
+    with pytest.raises(InputError, match="not a folder and not a glob"):
+        list_inbox(str(tmp_path / "a.mp4"))
+
+
+def test_inbox_on_s3(s3_env):
+    import boto3
+
+    prefix = f"inbox-{uuid.uuid4().hex[:8]}/2024"
+    s3 = boto3.client("s3", endpoint_url=s3_env["AWS_ENDPOINT_URL"])
+    for name in ("a.mp4", "b.mp4", "notes.txt"):
+        s3.put_object(Bucket=BUCKET, Key=f"{prefix}/{name}", Body=b"x")
+    assert list_inbox(f"s3://{BUCKET}/{prefix}/*.mp4") == [f"s3://{BUCKET}/{prefix}/{name}" for name in ("a.mp4", "b.mp4")]

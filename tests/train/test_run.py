@@ -14,8 +14,8 @@ import torch
 
 from ghost_tasks.cli import main as ghost
 from ghost_tasks.errors import InputError
+from ghost_tasks.overlays import overlay_red
 from ghost_tasks.train import ModelConfig, TrainConfig, predict_probabilities, train
-from ghost_tasks.train.predict import overlay_red
 from tests.train.conftest import synthetic_frame
 
 
