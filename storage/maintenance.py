@@ -64,6 +64,8 @@ def info(store: "Store") -> dict:
                 for status in entry["status"]:
                     statuses[status] = statuses.get(status, 0) + 1
         total = sum(statuses.values())
+        # Yield as the labeling QC defines it: ok frames over the frames that have a future.
+        with_future = total - statuses.get("no_future", 0)
         versions.append(
             {
                 "version": version,
@@ -72,7 +74,7 @@ def info(store: "Store") -> dict:
                 "videos": len(labelled),
                 "frames": total,
                 "statuses": statuses,
-                "yield": statuses.get("ok", 0) / total if total else 0.0,
+                "yield": statuses.get("ok", 0) / with_future if with_future else 0.0,
             }
         )
     referenced = {path for _, manifest in _committed(store) for path, _, _ in _shards_of(manifest)}

@@ -9,7 +9,7 @@ import pytest
 
 import storage
 from ghost_tasks.cli import main as ghost
-from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, label_rows, write_video
+from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, label_rows, png, write_video
 
 
 def committed_store(path):
@@ -85,3 +85,20 @@ def test_cli_info_verify_gc(tmp_path, capsys, monkeypatch):
     assert ghost(["store", "gc", "--older-than", "0"]) == 0
     assert "removed 0 file(s)" in capsys.readouterr().out
     assert ghost(["store", "info", "--store", "nosuchfs://x/y"]) == 2
+
+
+def test_info_yield_counts_only_frames_with_a_future(tmp_path):
+    store = storage.open_store(tmp_path / "store")
+    video_id = "clip-0123456789abcdef"
+    video = SyntheticVideo("y")
+    rows = [{"frame_index": i, "timestamp_s": i / 10, "image_png": png(video.image(i))} for i in range(5)]
+    store.commit_frames(video_id, {"num_frames": 5}, [store.write_frame_chunk(video_id, 0, rows)])
+    statuses = ["ok", "ok", "null", "no_future", "no_future"]
+    labels = [
+        {"frame_index": i, "timestamp_s": i / 10, "status": status, "reason": "", "camera_height": None, "model_id": None, "mask_png": None}
+        for i, status in enumerate(statuses)
+    ]
+    shard = store.write_label_chunk(video_id, VERSION, 0, labels, {})
+    store.commit_labels(video_id, VERSION, {}, {}, [shard])
+    (version,) = store.info()["label_versions"]
+    assert version["yield"] == pytest.approx(2 / 3)
