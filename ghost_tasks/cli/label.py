@@ -116,17 +116,14 @@ def run_label(args: argparse.Namespace) -> int:
         bars = _StageBars(name)
         try:
             summary = label_video(source, store_uri, config, bars)
-        except GhostError as error:
-            bars.close()
-            failures += 1
-            print(f"ghost: {source}: {error}", file=sys.stderr)
-            if args.debug:
-                raise
-            continue
         except Exception as error:  # one broken input must not stop the others
             bars.close()
             failures += 1
-            print(f"ghost: {source}: internal error: {type(error).__name__}: {error} (rerun with --debug)", file=sys.stderr)
+            if isinstance(error, GhostError):
+                reason = str(error)
+            else:
+                reason = f"internal error: {type(error).__name__}: {error} (rerun with --debug)"
+            print(f"ghost: {source}: {reason}", file=sys.stderr)
             if args.debug:
                 raise
             continue
