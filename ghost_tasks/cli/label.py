@@ -30,7 +30,11 @@ def register(subparsers) -> None:
     label.add_argument("--chunk-frames", type=int, default=12000, help="frames per SfM chunk (default 12000)")
     label.add_argument("--mapper", choices=("incremental", "global"), default="incremental")
     label.add_argument("--camera-model", choices=CAMERA_MODEL_CHOICES, default="auto")
-    label.add_argument("--intrinsics", default=None, help="known camera params in COLMAP order, e.g. fx,fy,cx,cy")
+    label.add_argument(
+        "--intrinsics",
+        default=None,
+        help="known camera params in COLMAP order at the labeled frame size, e.g. fx,fy,cx,cy (with --size native: the camera's own K)",
+    )
     label.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     label.add_argument("--threads", type=int, default=None, help="COLMAP threads (default: all cores)")
     label.set_defaults(func=run_label)
