@@ -309,11 +309,13 @@ def _self_calibrate(
     for model_name in candidates:
         candidate_db = work_dir / f"calibration_{model_name}.db"
         shutil.copyfile(calibration_db, candidate_db)
-        needs_prior = model_name in FISHEYE_MODELS or config.mapper == "global"
+        wants_prior = model_name in FISHEYE_MODELS or config.mapper == "global"
         params = None
-        if needs_prior and focal_prior is not None:
-            params = _params_with_focal(model_name, focal_prior, _camera_size(candidate_db))
-        _set_camera(candidate_db, model_name, params, needs_prior and focal_prior is not None or model_name in FISHEYE_MODELS, config)
+        if wants_prior and focal_prior is not None:
+            params = _default_params(model_name, focal_prior, *_camera_size(candidate_db))
+        # Fisheye needs a prior even without a calibrated focal (then COLMAP's 1.2 max(W, H) guess).
+        has_prior = model_name in FISHEYE_MODELS or params is not None
+        _set_camera(candidate_db, model_name, params, has_prior, config)
         calibration_config = replace(config, mapper="incremental")
         attempt = _match_and_map(
             candidate_db, image_dir, work_dir / f"calibration_{model_name}", calibration_config, fixed=False
@@ -353,10 +355,6 @@ def _camera_size(database: Path) -> tuple[int, int]:
         return camera.width, camera.height
     finally:
         db.close()
-
-
-def _params_with_focal(model_name: str, focal: float, size: tuple[int, int]) -> tuple[float, ...]:
-    return _default_params(model_name, focal, size[0], size[1])
 
 
 def _largest(reconstructions: dict):
