@@ -62,16 +62,19 @@ def slugify(name: str) -> str:
     return slug or "video"
 
 
+def _matching(value: str, pattern: re.Pattern, what: str, expected: str = "") -> str:
+    """`value` if it is a string that fully matches `pattern`, else a one-line InputError."""
+    if not isinstance(value, str) or not pattern.fullmatch(value):
+        raise InputError(f"invalid {what} {value!r}" + (f": expected {expected}" if expected else ""))
+    return value
+
+
 def check_video_id(video_id: str) -> str:
-    if not isinstance(video_id, str) or not VIDEO_ID_RE.fullmatch(video_id):
-        raise InputError(f"invalid video id {video_id!r}: expected [a-z0-9][a-z0-9_-]{{0,63}}")
-    return video_id
+    return _matching(video_id, VIDEO_ID_RE, "video id", "[a-z0-9][a-z0-9_-]{0,63}")
 
 
 def check_label_version(version: str) -> str:
-    if not isinstance(version, str) or not LABEL_VERSION_RE.fullmatch(version):
-        raise InputError(f"invalid label version {version!r}: expected [0-9a-z-]{{1,64}}")
-    return version
+    return _matching(version, LABEL_VERSION_RE, "label version", "[0-9a-z-]{1,64}")
 
 
 def check_chunk_index(chunk_index: int) -> int:
@@ -83,15 +86,11 @@ def check_chunk_index(chunk_index: int) -> int:
 
 
 def check_model_name(name: str) -> str:
-    if not isinstance(name, str) or not MODEL_NAME_RE.fullmatch(name):
-        raise InputError(f"invalid model name {name!r}: expected [A-Za-z0-9_-]{{1,64}}")
-    return name
+    return _matching(name, MODEL_NAME_RE, "model name", "[A-Za-z0-9_-]{1,64}")
 
 
 def check_model_file(name: str) -> str:
-    if not isinstance(name, str) or not MODEL_FILE_RE.fullmatch(name):
-        raise InputError(f"invalid model file name {name!r}")
-    return name
+    return _matching(name, MODEL_FILE_RE, "model file name")
 
 
 def shard_name(chunk_index: int, digest: str) -> str:

@@ -78,14 +78,11 @@ def test_chunk_results_are_cached_by_video_and_label_version(monkeypatch):
     assert len(calls) == 4
 
 
-def test_missing_ray_is_one_clear_error():
+def test_missing_ray_is_one_clear_error(monkeypatch):
     pytest.importorskip("prefect_dask")
-    try:
-        import prefect_ray  # noqa: F401
+    import sys
 
-        pytest.skip("prefect-ray is installed")
-    except ImportError:
-        pass
+    monkeypatch.setitem(sys.modules, "prefect_ray", None)  # `import prefect_ray` now raises ImportError
     with pytest.raises(GhostError, match=r"pip install -e '\.\[ray\]'"):
         build_task_runner(Execution(runner="ray"))
 

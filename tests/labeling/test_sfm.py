@@ -18,8 +18,9 @@ def kitti_centers(path: Path) -> np.ndarray:
     return rows[:, :, 3]
 
 
-@pytest.mark.skipif(not FORWARD.exists(), reason="needs ../shared/data/kitti_forward_straight (real KITTI frames)")
 def test_forward_motion_excerpt_reconstructs(tmp_path):
+    # CI lays ../shared beside the clone; a missing excerpt is a broken set-up, not a skip.
+    assert FORWARD.is_dir(), f"real KITTI excerpt missing: {FORWARD}"
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2)
     result = reconstruct(FORWARD / "image_l", names, tmp_path, config)
