@@ -19,6 +19,7 @@ from flows.runners import build_task_runner
 from flows.settings import Execution, LabelSettings
 from flows.tasks import commit_labels, committed_labels, ingest, label_chunk
 from ghost_tasks.errors import GhostError
+from storage.names import resolve_store_uri
 
 
 def settle(future) -> tuple[Any, str | None]:
@@ -34,7 +35,6 @@ def label_videos(store: str, sources: list[str], labeling: LabelSettings, execut
     """Runs on the chosen task runner; the caller publishes the artifacts."""
     logger = get_run_logger()
     config = labeling.model_copy(update={"threads": execution.colmap_threads(labeling)}).to_config()
-    chunk_task = label_chunk.with_options(refresh_cache=execution.refresh_cache)
     runs: dict[str, VideoRun] = {}
 
     def failed(source: str, reason: str) -> None:
@@ -55,8 +55,8 @@ def label_videos(store: str, sources: list[str], labeling: LabelSettings, execut
         if done is not None:
             runs[source] = VideoRun(source, "already labeled", summary=done)
             continue
-        chunks = chunk_task.map(unmapped(store), unmapped(ingest_result.video_id), list(ingest_result.chunks),
-                                unmapped(ingest_result.num_frames), unmapped(config))
+        chunks = label_chunk.map(unmapped(store), unmapped(ingest_result.video_id), list(ingest_result.chunks),
+                                 unmapped(ingest_result.num_frames), unmapped(config), unmapped(execution.reuse_staged))
         labeling_now.append((source, ingest_result, chunks))
     commits = {}
     for source, ingest_result, chunks in labeling_now:
@@ -98,7 +98,7 @@ def dataset(
     sources = list_sources(inputs or [], inbox)
     if not sources:
         raise GhostError("no inputs: give video URIs or an inbox that lists some")
-    return label_and_report(store, sources, labeling, execution)
+    return label_and_report(resolve_store_uri(store), sources, labeling, execution)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from flows.dataset import label_and_report
 from flows.inputs import list_sources
 from flows.settings import Execution, LabelSettings
 from flows.tasks import RETRY_OPTIONS
+from storage.names import resolve_store_uri
 
 
 @task(name="stored-sources", cache_policy=NO_CACHE, **RETRY_OPTIONS)
@@ -38,6 +39,7 @@ def relabel(
     execution: Execution = Execution(),
 ) -> dict:
     """Label inbox videos not yet at the current label version (and with `all`, the whole store)."""
+    store = resolve_store_uri(store)  # a UI or schedule parameter may be a relative path
     sources = list_sources(stored_sources(store) if all else [], inbox)
     result = label_and_report(store, sources, labeling, execution)
     if all and not result["counts"]["labeled"] and not result["counts"]["failed"]:

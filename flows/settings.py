@@ -42,7 +42,7 @@ class Execution(BaseModel):
     runner: Literal["threads", "dask", "ray"] = Field("threads", description="task runner")
     address: str | None = Field(None, description="dask scheduler (tcp://host:8786) or ray address; none: a local cluster")
     max_workers: int = Field(2, ge=1, description="concurrent tasks (threads, or local cluster workers)")
-    refresh_cache: bool = Field(False, description="ignore cached chunk results and label them again")
+    reuse_staged: bool = Field(True, description="reuse chunks an earlier run staged in the store (checked intact there)")
 
     def colmap_threads(self, labeling: LabelSettings) -> int | None:
         """Split this machine's cores between concurrent chunks; remote workers use their own."""

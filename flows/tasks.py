@@ -6,9 +6,6 @@ transient I/O only; a GhostError (bad input or setting) fails once with its reas
 
 from __future__ import annotations
 
-import hashlib
-from datetime import timedelta
-
 from prefect import get_run_logger, task
 from prefect.artifacts import create_progress_artifact, update_progress_artifact
 from prefect.cache_policies import NO_CACHE
@@ -18,14 +15,10 @@ from ghost_tasks import pipeline
 from ghost_tasks.config import FramesConfig, LabelConfig
 from ghost_tasks.errors import GhostError
 from ghost_tasks.frames import Chunk
-from storage import GC_GRACE_S
 
 COLMAP_TAG = "colmap"  # `prefect concurrency-limit create colmap N` caps concurrent SfM chunks
 RETRIES = 3
 RETRY_BACKOFF_S = 10.0  # 10, 20, 40 s: long enough for an S3 throttle or a network blip
-# A cached chunk result names an uncommitted label shard, which `ghost store gc` may delete
-# after GC_GRACE_S; the cache must forget it first.
-CHUNK_CACHE_EXPIRATION = timedelta(seconds=GC_GRACE_S / 2)
 # Exceptions that say the input or the setting is wrong, even though they are OSErrors.
 _DETERMINISTIC_OS_ERRORS = (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError)
 # Client libraries of object stores whose errors are not always OSErrors.
@@ -90,28 +83,23 @@ def committed_labels(store_uri: str, ingest_result: pipeline.IngestResult, confi
     return pipeline.existing_summary(store_uri, ingest_result, config)
 
 
-def chunk_cache_key(context, parameters: dict) -> str:
-    """Content hash (in the video id) + label version + chunk bounds, per store."""
-    chunk: Chunk = parameters["chunk"]
-    store = hashlib.sha256(str(parameters["store_uri"]).encode()).hexdigest()[:12]
-    version = parameters["config"].label_version
-    return f"ghost-chunk-{store}-{parameters['video_id']}-{version}-{chunk.chunk_index}-{chunk.start}-{chunk.stop}"
-
-
 @task(
     name="label-chunk",
     task_run_name="label {video_id} chunk {chunk.chunk_index}",
     tags=[COLMAP_TAG],
-    cache_key_fn=chunk_cache_key,
-    cache_expiration=CHUNK_CACHE_EXPIRATION,
+    # No result cache: the store decides what is done (a staged shard found and checked there),
+    # so a deleted, moved or second store can never be answered with another store's shard.
+    cache_policy=NO_CACHE,
     **RETRY_OPTIONS,
 )
-def label_chunk(store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig) -> pipeline.ChunkOutcome:
+def label_chunk(store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig,
+                reuse_staged: bool = True) -> pipeline.ChunkOutcome:
     """SfM, camera height, masks and QC for one chunk; writes an uncommitted label shard."""
     progress = ProgressArtifact(f"{video_id} chunk {chunk.chunk_index}", step=1.0)
-    outcome = pipeline.label_video_chunk(store_uri, video_id, chunk, num_frames, config, progress)
+    outcome = pipeline.label_video_chunk(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged)
     progress("done", 1, 1)
-    get_run_logger().info("%s chunk %d: %s in %.0f s", video_id, chunk.chunk_index, outcome.counts, outcome.seconds)
+    how = "reused the staged shard of an earlier run" if outcome.reused else f"in {outcome.seconds:.0f} s"
+    get_run_logger().info("%s chunk %d: %s %s", video_id, chunk.chunk_index, outcome.counts, how)
     return outcome
 
 

@@ -7,6 +7,7 @@ prefect.yaml take the same fields as `ghost train`. No retries: a rerun with
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 from prefect import flow, task
@@ -14,6 +15,7 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
 
 from ghost_tasks.train.config import TrainConfig, TrainResult
+from storage.names import resolve_store_uri
 
 GPU_TAG = "gpu"  # `prefect concurrency-limit create gpu 1` per GPU worker
 
@@ -28,7 +30,7 @@ def train_model(config: TrainConfig) -> TrainResult:
 @flow(name="train")
 def train(config: TrainConfig) -> dict:
     """Train (or finetune with `init`, or continue with `resume`) and show where the checkpoints are."""
-    result = train_model(config)
+    result = train_model(dataclasses.replace(config, store=resolve_store_uri(config.store)))
     metrics = {key: value for key, value in result.metrics.items() if isinstance(value, int | float | str)}
     create_table_artifact([{"metric": key, "value": value} for key, value in metrics.items()], key="ghost-train-metrics",
                           description=f"last epoch of {result.run_dir}")

@@ -12,7 +12,7 @@ import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -53,6 +53,25 @@ class ChunkOutcome:
     notes: tuple[str, ...]
     seconds: float
     stage_seconds: dict[str, float] = field(default_factory=dict)
+    reused: bool = False  # an intact staged shard of an earlier run was found in the store
+
+    def as_chunk_meta(self, chunk: Chunk) -> dict:
+        """What the label shard's footer keeps, so a re-run can rebuild this outcome from the store."""
+        values = asdict(self)
+        for name in ("video_id", "chunk_index", "shard_uri", "reused"):
+            values.pop(name)
+        return {"bounds": chunk_bounds(chunk), "outcome": values}
+
+    @classmethod
+    def from_chunk_meta(cls, video_id: str, chunk: Chunk, shard_uri: str, meta: dict) -> "ChunkOutcome":
+        values = dict(meta["outcome"])
+        values["notes"] = tuple(values.get("notes", ()))
+        return cls(video_id=video_id, chunk_index=chunk.chunk_index, shard_uri=shard_uri, reused=True, **values)
+
+
+def chunk_bounds(chunk: Chunk) -> list[int]:
+    """What makes two chunks the same work (with the video id and the label version)."""
+    return [chunk.chunk_index, chunk.start, chunk.own_stop, chunk.stop]
 
 
 @dataclass(frozen=True)
@@ -143,12 +162,22 @@ def _expected_frames(path: Path, config: FramesConfig) -> int:
 
 
 def label_video_chunk(
-    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress = _no_progress
+    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress = _no_progress,
+    reuse_staged: bool = True,
 ) -> ChunkOutcome:
-    """Label one chunk from the store's frames and write its (uncommitted) label shard."""
+    """Label one chunk from the store's frames and write its (uncommitted) label shard.
+
+    A chunk an earlier (failed or killed) run already staged in this store is reused when the
+    store confirms its shard intact; `reuse_staged=False` labels it again regardless."""
     from storage import open_store
 
     store = open_store(store_uri)
+    if reuse_staged:
+        staged = store.staged_label_chunk(video_id, config.label_version, chunk.chunk_index, chunk_bounds(chunk))
+        if staged is not None:
+            outcome = ChunkOutcome.from_chunk_meta(video_id, chunk, *staged)
+            logger.info("%s chunk %d: reusing staged shard %s", video_id, chunk.chunk_index, outcome.shard_uri)
+            return outcome
     started = time.perf_counter()
     stages = ("keyframes", "sfm", "camera height", "masks")
     with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{chunk.chunk_index}-") as scratch:
@@ -185,19 +214,21 @@ def label_video_chunk(
             f"{chunk.chunk_index}-{model.model_id}": {path.name: path.read_bytes() for path in model_dir.iterdir() if path.is_file()}
             for model, model_dir in zip(result.sfm.models, result.sfm.model_dirs)
         }
-        shard_uri = store.write_label_chunk(video_id, config.label_version, chunk.chunk_index, rows, model_files)
-    counts = Counter(label.status for label in result.labels)
-    return ChunkOutcome(
-        video_id=video_id,
-        chunk_index=chunk.chunk_index,
-        shard_uri=shard_uri,
-        counts={status: counts.get(status, 0) for status in STATUSES},
-        camera_heights={f"{chunk.chunk_index}/{key}": value.camera_height for key, value in result.heights.items()},
-        camera_model=result.sfm.camera_model,
-        notes=result.sfm.notes,
-        seconds=time.perf_counter() - started,
-        stage_seconds=dict(result.stage_seconds),
-    )
+        counts = Counter(label.status for label in result.labels)
+        outcome = ChunkOutcome(
+            video_id=video_id,
+            chunk_index=chunk.chunk_index,
+            shard_uri="",
+            counts={status: counts.get(status, 0) for status in STATUSES},
+            camera_heights={f"{chunk.chunk_index}/{key}": value.camera_height for key, value in result.heights.items()},
+            camera_model=result.sfm.camera_model,
+            notes=result.sfm.notes,
+            seconds=time.perf_counter() - started,
+            stage_seconds=dict(result.stage_seconds),
+        )
+        shard_uri = store.write_label_chunk(video_id, config.label_version, chunk.chunk_index, rows, model_files,
+                                            outcome.as_chunk_meta(chunk))
+    return replace(outcome, shard_uri=shard_uri)
 
 
 def _png(mask) -> bytes:

@@ -92,8 +92,8 @@ def info(store: "Store") -> dict:
     }
 
 
-def _check_shard(store: "Store", rel: str, expected_bytes: int, expected_rows: int | None) -> list[str]:
-    """Problems of one referenced shard: missing, size, checksum (from its name), rows, decoding.
+def check_shard(store: "Store", rel: str, expected_bytes: int | None, expected_rows: int | None) -> list[str]:
+    """Problems of one shard: missing, size, checksum (from its name), rows, decoding.
 
     Streams the file (shards of long chunks can be gigabytes): one pass to hash, then one row
     group at a time to decode.
@@ -109,7 +109,7 @@ def _check_shard(store: "Store", rel: str, expected_bytes: int, expected_rows: i
         for block in iter(lambda: reader.read(HASH_BLOCK), b""):
             digest.update(block)
             size += len(block)
-        if size != expected_bytes:
+        if expected_bytes is not None and size != expected_bytes:
             problems.append(f"{uri}: {size} bytes, manifest says {expected_bytes}")
         match = SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
         hexdigest = digest.hexdigest()[:SHARD_DIGEST_CHARS]
@@ -141,7 +141,7 @@ def verify(store: "Store") -> list[str]:
             problems.append(f"labels manifest {entry.path} has no version record")
     for rel, manifest in committed:
         for path, size, rows in _shards_of(manifest):
-            problems += _check_shard(store, path, size, rows)
+            problems += check_shard(store, path, size, rows)
     for problem in problems:
         logger.warning("verify: %s", problem)
     return problems

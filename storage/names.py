@@ -20,6 +20,26 @@ def default_store_uri() -> str:
     import os
 
     return os.environ.get("GHOST_STORE", DEFAULT_STORE)
+
+
+def resolve_store_uri(uri: str | None = None) -> str:
+    """The store's identity: a local path (relative, `~`, or `file://`) becomes an absolute
+    `file://` URI, other URIs stay as given.
+
+    Resolved once at the edge (CLI flags, flow parameters), so every task, worker and log line
+    names the same store whatever its working directory (issue 9: `./data/store` in two clones
+    was one cache key for two stores).
+    """
+    import os
+
+    text = default_store_uri() if uri is None else os.fspath(uri)
+    if not isinstance(text, str) or not text.strip():
+        raise InputError("empty store uri")
+    text = text.strip()
+    if "://" in text and not text.startswith("file://"):
+        return text
+    path = text[len("file://") :] if text.startswith("file://") else text
+    return "file://" + os.path.abspath(os.path.expanduser(path))
 # A writer stages chunks for as long as labelling a video takes (hours for long videos);
 # gc leaves younger unreferenced shards alone so it never deletes a live writer's work.
 GC_GRACE_S = 86400.0

@@ -190,9 +190,13 @@ def _optional(value: Any, cast, what: str):
 
 
 def encode_labels(
-    video_id: str, version: str, chunk_index: int, rows: Iterable[Mapping], models: dict | None, config: ShardConfig
+    video_id: str, version: str, chunk_index: int, rows: Iterable[Mapping], models: dict | None, config: ShardConfig,
+    chunk: Mapping | None = None,
 ) -> EncodedShard:
-    """`models` is {"path": models shard name, "names": [...]} or None; recorded in the header."""
+    """`models` is {"path": models shard name, "names": [...]} or None; recorded in the header.
+
+    `chunk` (JSON) describes the work unit that wrote the shard (its bounds and outcome), so a
+    re-run can find and reuse a staged shard from the store alone."""
     what = f"labels {version} of {video_id} chunk {chunk_index}"
     clean = []
     for row in rows:
@@ -225,7 +229,8 @@ def encode_labels(
     table = pa.Table.from_pydict({name: columns[name] for name in LABEL_SCHEMA.names}, schema=LABEL_SCHEMA)
     index: dict[str, list] = {name: columns[name] for name in LABEL_INDEX_COLUMNS}
     index["has_mask"] = [row["mask"] is not None for row in clean]
-    header = {"kind": "labels", "video_id": video_id, "label_version": version, "chunk_index": chunk_index, "models": models}
+    header = {"kind": "labels", "video_id": video_id, "label_version": version, "chunk_index": chunk_index, "models": models,
+              "chunk": dict(chunk) if chunk else None}
     stats = ["video_id", "chunk_index", "frame_index", "timestamp_s", "status", "camera_height", "model_id"]
     return _encode(table, header, index, stats, config)
 

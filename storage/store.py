@@ -14,6 +14,7 @@ import logging
 import os
 import posixpath
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
@@ -25,7 +26,6 @@ import pyarrow.parquet as pq
 from ghost_tasks.errors import InputError
 from storage.backend import FsspecBackend, LocalBackend
 from storage.names import (
-    DEFAULT_STORE,
     GC_GRACE_S,
     SCHEMA_VERSION,
     SHARD_NAME_RE,
@@ -35,6 +35,7 @@ from storage.names import (
     check_label_version,
     check_video_id,
     is_temp_name,
+    resolve_store_uri,
     shard_name,
 )
 from storage.shards import LABEL_INDEX_COLUMNS, ShardConfig, ShardFooter, encode_frames, encode_labels, encode_models, read_footer
@@ -53,12 +54,9 @@ def open_store(uri: str | os.PathLike | None = None, storage_options: Mapping[st
     `storage_options` go to fsspec (e.g. `{"client_kwargs": {"endpoint_url": ...}}`); S3 also
     honours the usual AWS_* environment variables, including AWS_ENDPOINT_URL.
     """
-    text = os.fspath(uri) if uri is not None else DEFAULT_STORE
-    if not isinstance(text, str) or not text.strip():
-        raise InputError("empty store uri")
-    text = text.strip()
-    if "://" not in text or text.startswith("file://"):
-        path = text[len("file://") :] if text.startswith("file://") else text
+    text = resolve_store_uri(uri)
+    if text.startswith("file://"):
+        path = text[len("file://") :]
         if os.path.exists(path) and not os.path.isdir(path):
             raise InputError(f"store path is not a directory: {path}")
         return Store(LocalBackend(path), config)
@@ -364,8 +362,12 @@ class Store:
         return rel in self._manifests or self.backend.exists(rel)
 
     def write_label_chunk(self, video_id: str, label_version: str, chunk_index: int, rows: Iterable[Mapping],
-                          model_files: Mapping[str, Mapping[str, bytes]] | None = None) -> str:
-        """Stage one chunk's labels and its COLMAP model files; returns the label shard's uri."""
+                          model_files: Mapping[str, Mapping[str, bytes]] | None = None,
+                          chunk_meta: Mapping[str, Any] | None = None) -> str:
+        """Stage one chunk's labels and its COLMAP model files; returns the label shard's uri.
+
+        `chunk_meta` (JSON, with the chunk's "bounds") is kept in the shard's footer so that
+        `staged_label_chunk` can hand it back to a re-run."""
         check_video_id(video_id)
         check_label_version(label_version)
         check_chunk_index(chunk_index)
@@ -374,8 +376,51 @@ class Store:
             encoded_models = encode_models(video_id, chunk_index, model_files)
             models_rel = self._put_shard(Layout.models_dir(video_id, label_version), chunk_index, encoded_models)
             models = {"path": models_rel, "names": encoded_models.index["model_name"]}
-        encoded = encode_labels(video_id, label_version, chunk_index, rows, models, self.config)
+        encoded = encode_labels(video_id, label_version, chunk_index, rows, models, self.config, chunk_meta)
         return self.backend.uri_of(self._put_shard(Layout.labels_dir(video_id, label_version), chunk_index, encoded))
+
+    def staged_label_chunk(self, video_id: str, label_version: str, chunk_index: int,
+                           bounds: list[int]) -> tuple[str, dict] | None:
+        """(uri, chunk_meta) of an intact staged shard of this chunk, or None: then label it again.
+
+        The store, not a result cache, decides what is done (issue 9): a shard counts only when it
+        is in this store, under this video and label version, was written for these chunk
+        bounds, is young enough that `gc` will not remove it before the commit, and its bytes
+        and its models shard pass the checksum in their names. Damaged or foreign shards are
+        skipped (left for `gc`), never an error.
+        """
+        from storage.maintenance import check_shard  # noqa: PLC0415
+
+        directory = Layout.labels_dir(video_id, label_version)
+        youngest_allowed = time.time() - GC_GRACE_S / 2
+        candidates = []
+        for entry in self.backend.list_files(directory):
+            match = SHARD_NAME_RE.fullmatch(posixpath.basename(entry.path))
+            if match and int(match["chunk"]) == chunk_index and entry.mtime > youngest_allowed:
+                candidates.append(entry)
+        for entry in sorted(candidates, key=lambda item: -item.mtime):
+            problems = check_shard(self, entry.path, None, None)
+            try:
+                header = self._footer(entry.path).header if not problems else {}
+            except InputError as error:
+                problems.append(str(error))
+                header = {}
+            chunk = header.get("chunk") or {}
+            if not problems and (header.get("kind"), header.get("video_id"), header.get("label_version")) != (
+                    "labels", video_id, label_version):
+                problems.append("written for another video or version")
+            if not problems and list(chunk.get("bounds") or ()) != list(bounds):
+                problems.append(f"chunk bounds {chunk.get('bounds')} != {list(bounds)}")
+            models = header.get("models")
+            if not problems and models:
+                problems += check_shard(self, models["path"], None, None)
+            if problems:
+                logger.warning("staged shard %s not reused: %s", self.backend.uri_of(entry.path), "; ".join(problems))
+                with self._lock:
+                    self._readers.pop(entry.path, None)
+                continue
+            return self.backend.uri_of(entry.path), dict(chunk)
+        return None
 
     def commit_labels(self, video_id: str, label_version: str, config: Mapping[str, Any], summary: Mapping[str, Any],
                       chunk_uris: list[str]) -> str:

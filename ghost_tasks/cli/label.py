@@ -14,10 +14,21 @@ from ghost_tasks.errors import GhostError
 logger = logging.getLogger(__name__)
 
 
+def store_uri_argument(text: str) -> str:
+    """argparse `type`: the store's absolute identity (local paths resolved here, at the edge)."""
+    from storage.names import resolve_store_uri
+
+    try:
+        return resolve_store_uri(text)
+    except GhostError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def add_store_argument(parser: argparse.ArgumentParser) -> None:
     from storage.names import default_store_uri
 
-    parser.add_argument("--store", default=default_store_uri(), help="store URI (default: $GHOST_STORE or ./data/store)")
+    parser.add_argument("--store", type=store_uri_argument, default=default_store_uri(),
+                        help="store URI (default: $GHOST_STORE or ./data/store)")
 
 
 def register(subparsers) -> None:

@@ -56,7 +56,8 @@ def _size(count: int) -> str:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from storage.names import GC_GRACE_S, default_store_uri  # noqa: PLC0415 (light: no pyarrow)
+    from ghost_tasks.cli.label import add_store_argument  # noqa: PLC0415
+    from storage.names import GC_GRACE_S  # noqa: PLC0415 (light: no pyarrow)
 
     parser = subparsers.add_parser("store", help="inspect, verify and clean a shard store")
     commands = parser.add_subparsers(dest="store_command", required=True)
@@ -66,7 +67,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ("gc", _gc, "remove temp files and unreferenced shards left by crashed writers"),
     ):
         command = commands.add_parser(name, help=text, description=text)
-        command.add_argument("--store", default=default_store_uri(), help="store URI (default: $GHOST_STORE or ./data/store)")
+        add_store_argument(command)
         command.set_defaults(func=handler)
         if name == "gc":
             command.add_argument(

@@ -9,6 +9,7 @@ logger = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from ghost_tasks.cli.label import store_uri_argument
     from ghost_tasks.train.config import TrainConfig
 
     defaults = TrainConfig(store="", run_dir="")
@@ -18,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Train UNet-ResNet34 or SegFormer on the asymmetric loss. Pre-train: defaults. "
         "Finetune: --init CKPT --lr 1e-5 --epochs 10. From scratch: no --init.",
     )
-    p.add_argument("--store", required=True, help="store URI (path, s3://..., memory://...)")
+    p.add_argument("--store", required=True, type=store_uri_argument, help="store URI (path, s3://..., memory://...)")
     p.add_argument("--label-version", default=None, help="label version to train on (default: latest complete)")
     p.add_argument("--run-dir", required=True, help="folder for metrics.jsonl, last.pt, best.pt")
     p.add_argument("--epochs", type=int, default=defaults.epochs, help=f"(default {defaults.epochs}, paper)")

@@ -53,29 +53,24 @@ def test_transient_ingest_error_is_retried_and_input_error_is_not(monkeypatch):
     assert calls.count("good.mp4") == 2 and calls.count("bad.mp4") == 1
 
 
-def test_chunk_results_are_cached_by_video_and_label_version(monkeypatch):
+def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
     calls = []
 
-    def fake_label(store_uri, video_id, chunk, num_frames, config, progress):
-        calls.append((video_id, config.label_version))
+    def fake_label(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
+        calls.append((store_uri, reuse_staged))
         progress("chunk 0: sfm", 1, 4)
         return ChunkOutcome(video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1)
 
     monkeypatch.setattr(tasks.pipeline, "label_video_chunk", fake_label)
     chunk = Chunk(chunk_index=0, start=0, own_stop=30, stop=30)
-    config, other = LabelSettings().to_config(), LabelSettings(fps=5).to_config()
+    config = LabelSettings().to_config()
 
     @flow
-    def label_once(video_id: str, refresh: bool = False, version_fps: float = 10.0):
-        use = config if version_fps == 10.0 else other
-        return tasks.label_chunk.with_options(refresh_cache=refresh)(f"memory://cache-{id(calls)}", video_id, chunk, 30, use, return_state=True)
+    def label_once(reuse: bool = True):
+        return tasks.label_chunk("memory://same", "video-x", chunk, 30, config, reuse, return_state=True)
 
-    assert label_once("video-x").name == "Completed"
-    assert label_once("video-x").name == "Cached"
-    assert label_once("video-y").name == "Completed"  # other content
-    assert label_once("video-x", version_fps=5.0).name == "Completed"  # other label version
-    assert label_once("video-x", refresh=True).name == "Completed"
-    assert len(calls) == 4
+    assert [label_once().name, label_once().name, label_once(reuse=False).name] == ["Completed"] * 3
+    assert calls == [("memory://same", True), ("memory://same", True), ("memory://same", False)]
 
 
 def test_missing_ray_is_one_clear_error(monkeypatch):

@@ -1,0 +1,131 @@
+"""Re-runs are decided by the store, not by a result cache (issue 9).
+
+`make clean dataset`, a second clone with the same relative store path, and staged shards
+deleted or damaged between runs: each re-run completes and the store verifies.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flows.dataset import dataset
+from ghost_tasks import pipeline
+from ghost_tasks.errors import InputError
+from ghost_tasks.labeling import ChunkLabels, FrameLabel
+from ghost_tasks.sfm import SfmResult
+from storage import open_store
+from tests.flows.conftest import LABELING, THREADS
+
+RELATIVE_STORE = "./data/store"  # the Makefile's STORE, as a user types it
+
+
+def label(clip: Path) -> dict:
+    [video] = dataset(store=RELATIVE_STORE, inputs=[str(clip)], labeling=LABELING, execution=THREADS)["videos"]
+    return video
+
+
+def staged_shards(store_root: Path) -> list[Path]:
+    return sorted((store_root / "labels").rglob("*.parquet"))
+
+
+class CountingLabeler:
+    """Stands in for the in-memory labeling of a chunk: every frame unregistered, calls counted."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self, frame_paths, chunk, num_video_frames, work_dir, config, progress=None) -> ChunkLabels:
+        self.calls += 1
+        labels = tuple(FrameLabel(index, "unregistered", "stand-in", None, None, None) for index in range(chunk.start, chunk.own_stop))
+        sfm = SfmResult((), "SIMPLE_RADIAL", (), ("stand-in labeler",))
+        return ChunkLabels(chunk, labels, sfm, {}, np.arange(chunk.start, chunk.stop), {})
+
+
+@pytest.fixture
+def clip(inbox) -> Path:
+    return inbox / "a.mp4"
+
+
+def test_make_clean_and_a_second_clone_relabel_from_scratch(clip, tmp_path, monkeypatch):
+    first_clone, second_clone = tmp_path / "clone", tmp_path / "clone2"
+    first_clone.mkdir(), second_clone.mkdir()
+    monkeypatch.chdir(first_clone)
+    assert label(clip)["status"] == "labeled"
+    shutil.rmtree(first_clone / "data")  # make clean
+    again = label(clip)
+    assert again["status"] == "labeled", again["reason"]
+    assert again["summary"]["manifest_uri"].startswith(f"file://{first_clone}/data/store/")
+    monkeypatch.chdir(second_clone)
+    other = label(clip)
+    assert other["status"] == "labeled", other["reason"]
+    assert other["summary"]["manifest_uri"].startswith(f"file://{second_clone}/data/store/")
+    for root in (first_clone, second_clone):
+        store = open_store(str(root / "data" / "store"))
+        assert store.verify() == [] and store.latest_version() == LABELING.to_config().label_version
+
+
+@pytest.fixture
+def failed_commit_store(clip, tmp_path, monkeypatch) -> Path:
+    """A store where a first run staged its chunk, then died at the commit (nothing committed)."""
+    monkeypatch.chdir(tmp_path)
+    real_commit = pipeline.commit_video_labels
+
+    def broken_commit(*args, **kwargs):
+        raise InputError("commit interrupted (test)")
+
+    monkeypatch.setattr(pipeline, "commit_video_labels", broken_commit)
+    monkeypatch.setattr(pipeline, "label_chunk", CountingLabeler())
+    first = label(clip)
+    assert first["status"] == "failed" and "commit interrupted" in first["reason"]
+    monkeypatch.setattr(pipeline, "commit_video_labels", real_commit)
+    store_root = tmp_path / "data" / "store"
+    assert len(staged_shards(store_root)) == 1 and open_store(str(store_root)).latest_version() is None
+    return store_root
+
+
+def rerun(clip: Path, store_root: Path, monkeypatch) -> tuple[dict, int]:
+    labeler = CountingLabeler()
+    monkeypatch.setattr(pipeline, "label_chunk", labeler)
+    video = label(clip)
+    assert video["status"] == "labeled", video["reason"]
+    store = open_store(str(store_root))
+    assert store.verify() == []
+    assert store.labels()["frame_index"].to_pylist() == list(range(video["summary"]["frames"]))  # each frame once
+    return video, labeler.calls
+
+
+def test_an_intact_staged_chunk_is_reused_from_the_store(clip, failed_commit_store, monkeypatch):
+    video, calls = rerun(clip, failed_commit_store, monkeypatch)
+    assert calls == 0
+    assert video["summary"]["counts"]["unregistered"] == video["summary"]["frames"]
+
+
+def test_a_deleted_staged_shard_is_labeled_again(clip, failed_commit_store, monkeypatch):
+    [shard] = staged_shards(failed_commit_store)
+    shard.unlink()
+    _, calls = rerun(clip, failed_commit_store, monkeypatch)
+    assert calls == 1
+
+
+def test_a_damaged_staged_shard_is_labeled_again(clip, failed_commit_store, monkeypatch):
+    [shard] = staged_shards(failed_commit_store)
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    _, calls = rerun(clip, failed_commit_store, monkeypatch)
+    assert calls == 1
+    assert len(staged_shards(failed_commit_store)) == 2  # the damaged one stays for `ghost store gc`
+
+
+def test_reuse_staged_false_labels_every_chunk_again(clip, failed_commit_store, monkeypatch):
+    labeler = CountingLabeler()
+    monkeypatch.setattr(pipeline, "label_chunk", labeler)
+    [video] = dataset(store=RELATIVE_STORE, inputs=[str(clip)], labeling=LABELING,
+                      execution=THREADS.model_copy(update={"reuse_staged": False}))["videos"]
+    assert video["status"] == "labeled" and labeler.calls == 1
+    assert os.path.isdir(failed_commit_store)
