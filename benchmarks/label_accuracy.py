@@ -96,7 +96,7 @@ def score(result: ChunkLabels, rotations, translations, camera: Camera, camera_h
 
 def run_folder(image_dir: Path, frame_count: int, config: LabelConfig) -> tuple[ChunkLabels, float]:
     paths = sorted(image_dir.glob("*.png"))[:frame_count]
-    chunk = Chunk(0, 0, len(paths), len(paths))
+    chunk = Chunk(0, 0, 0, len(paths), len(paths))
     with tempfile.TemporaryDirectory() as work:
         started = time.perf_counter()
         result = label_chunk(paths, chunk, len(paths), Path(work), config)

@@ -64,7 +64,7 @@ def fill_store(uri: str, options: dict, samples: list[tuple[bytes, bytes]], chun
     for start in range(0, len(samples), chunk):
         indices = range(start, min(start + chunk, len(samples)))
         frame_uris.append(store.write_frame_chunk(video_id, start // chunk, [
-            {"frame_index": i, "timestamp_s": i / 10, "image_png": samples[i][0]} for i in indices]))
+            {"frame_index": i, "timestamp_s": i / 10, "image": samples[i][0]} for i in indices]))
         label_uris.append(store.write_label_chunk(video_id, VERSION, start // chunk, [
             {"frame_index": i, "timestamp_s": i / 10, "status": "ok", "reason": "", "camera_height": 1.5,
              "model_id": 0, "mask_png": samples[i][1]} for i in indices], {}))

@@ -12,7 +12,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-from ghost_tasks.config import CAMERA_MODEL_CHOICES, LabelConfig
+from ghost_tasks.config import CAMERA_MODEL_CHOICES, FramesConfig, LabelConfig
 
 CameraModel = Literal[CAMERA_MODEL_CHOICES]  # type: ignore[valid-type]  # the CLI's list, one source
 
@@ -23,7 +23,8 @@ class LabelSettings(BaseModel):
     size: str = Field("1280x720", description="WxH box to fit frames in, or 'native'")
     fps: float = Field(10.0, description="sampling rate (paper: 10 fps)")
     source_fps: float = Field(10.0, description="frame rate of image folders")
-    chunk_frames: int = Field(12000, description="frames per SfM chunk (paper: 12000)")
+    chunk_frames: int = Field(FramesConfig.chunk_frames, description="frames each SfM work unit labels (docs/labeling.md)")
+    frame_format: Literal["jpeg", "png"] = Field(FramesConfig.image_format, description="how frames are stored")
     mapper: Literal["incremental", "global"] = Field("incremental", description="COLMAP mapper; global = GLOMAP")
     camera_model: CameraModel = Field("auto", description="COLMAP camera model")
     intrinsics: str | None = Field(None, description="known camera params in COLMAP order, e.g. fx,fy,cx,cy")

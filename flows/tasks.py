@@ -51,20 +51,27 @@ RETRY_OPTIONS = dict(
 class ProgressArtifact:
     """A pipeline `progress(stage, done, total)` callback that drives one UI progress bar.
 
-    Ingest reports every frame; updates are sent only every `step` percent to spare the API."""
+    Ingest reports every frame, so updates are sent when the stage changes, every `step`
+    percent, or every `heartbeat_s` (SfM reports at least every 10 s), to spare the API."""
 
-    def __init__(self, description: str, step: float = 5.0) -> None:
+    def __init__(self, description: str, step: float = 5.0, heartbeat_s: float = 30.0) -> None:
         self.description = description
         self.step = step
+        self.heartbeat_s = heartbeat_s
         self.artifact_id = None
-        self.sent = -step
+        self.sent = (None, -step, 0.0)  # stage, percent, monotonic time
 
     def __call__(self, stage: str, done: int, total: int) -> None:
+        import time
+
         percent = 100.0 * done / total if total else 0.0
-        if percent - self.sent < self.step and percent < 100.0:
+        now = time.monotonic()
+        last_stage, last_percent, last_time = self.sent
+        if (stage == last_stage and percent - last_percent < self.step and percent < 100.0
+                and now - last_time < self.heartbeat_s):
             return
-        self.sent = percent
-        text = f"{self.description}: {stage}"
+        self.sent = (stage, percent, now)
+        text = f"{self.description}: {stage} {done}/{total}" if total > 1 else f"{self.description}: {stage}"
         if self.artifact_id is None:
             self.artifact_id = create_progress_artifact(percent, description=text)
         else:

@@ -33,9 +33,22 @@ class FramesConfig:
     fps: float = 10.0  # paper §III-A: "temporally subsampled at 10 fps"
     size: tuple[int, int] | None = (1280, 720)  # paper §III-A: 720x1280 (W, H); None = native
     source_fps: float = 10.0  # image folders carry no timing; KITTI and the paper run at 10 Hz
-    chunk_frames: int = 12000  # paper §III-B: "20-minute (12,000-frame) intervals"
-    chunk_overlap: int = 50  # = mask horizon, so a chunk's last frames keep their 5 s future
+    # Frames one SfM work unit labels. The paper maps 20-minute (12,000-frame) chunks
+    # (§III-B); a label needs only 5 s of poses in one model: KITTI-03 scored the same with
+    # 100/150/300-frame units (IoU 0.918/0.919/0.922), and mapping cost per frame grew from
+    # 0.30 s (300-frame model) to 0.57 s (600) on synthetic clips, while the 60 re-mapped
+    # overlap frames cost 20 % of a 300-frame unit (docs/labeling.md, "Work units").
+    chunk_frames: int = 300
+    chunk_overlap: int = 50  # = mask horizon, so a unit's last owned frames keep their 5 s future
+    # Frames before a unit's own range: its first owned poses get neighbours on both sides,
+    # as the sequential matcher's 10-frame overlap gives every interior frame.
+    chunk_warmup: int = 10
     min_frames: int = 20  # below this SfM has too little baseline to make a model (measured)
+    # Stored frame encoding. PNG cost ~1.8 MB per 720p frame (~1.8 TB for the paper's million
+    # frames); JPEG at quality 95 is ~8x smaller (docs/store.md, measured) and SIFT on the
+    # decoded frame gave the same IoU (docs/labeling.md, "Speed"). "png" keeps them lossless.
+    image_format: str = "jpeg"
+    jpeg_quality: int = 95  # issue 10: >= 95
 
 
 @dataclass(frozen=True)
@@ -50,6 +63,10 @@ class KeyframeConfig:
 @dataclass(frozen=True)
 class SfmConfig:
     max_num_features: int = 1000  # paper §III-B: "maximum of 1,000 features per frame"
+    # COLMAP's default -1 upsamples every frame 2x before SIFT; with 1000 features kept that
+    # buys nothing on video: 0 extracted 3.8x faster (7.5 vs 28.6 s, 150 synthetic 640x360
+    # frames) and the mapper then ran 29 vs 47 s (docs/labeling.md, "Speed").
+    first_octave: int = 0
     max_ratio: float = 0.7  # paper §III-B: "maximum matching ratio of 0.7"
     min_num_inliers: int = 30  # paper §III-B: "minimum number of inliers to 30"
     overlap: int = 10  # COLMAP sequential matcher default: 10 neighbours (1 s at 10 fps)
@@ -58,6 +75,10 @@ class SfmConfig:
     quadratic_overlap: bool = False
     camera_model: str = "auto"  # paper: SIMPLE_RADIAL_FISHEYE; auto picks it or SIMPLE_RADIAL per video
     auto_candidates: tuple[str, ...] = ("SIMPLE_RADIAL", "SIMPLE_RADIAL_FISHEYE")
+    # `auto` maps once with the first candidate and refits the others by bundle adjustment on
+    # that model (1.7 s instead of two 120-frame reconstructions: issue 10); only when the first
+    # registers fewer than this share of the keyframes are the others mapped from scratch.
+    auto_remap_below: float = 0.8
     intrinsics: tuple[float, ...] | None = None  # known camera params (COLMAP order), kept fixed
     focal_length_factor: float = 1.2  # COLMAP's guess f = 1.2 max(W, H) when nothing is known
     calibration_frames: int = 120  # keyframes in the self-calibration pass that picks the model
@@ -68,6 +89,11 @@ class SfmConfig:
     relaxed_init_min_tri_angle: float = 4.0
     relaxed_init_max_forward_motion: float = 0.999
     relaxed_init_min_num_inliers: int = 50
+    # COLMAP runs a global bundle adjustment each time the model grows by 10 % (ratio 1.1);
+    # on video the local BA already holds the new frames: 1.4 mapped the same 150 frames in
+    # 20.8 vs 29.1 s with the same focal (320.9 vs 321.0 px, truth 320; docs/labeling.md).
+    ba_global_frames_ratio: float = 1.4
+    ba_global_points_ratio: float = 1.4
     num_threads: int = field(default_factory=lambda: os.cpu_count() or 1)
     device: str = "auto"  # auto | cpu | cuda (pycolmap-cuda12 when installed)
     random_seed: int = 0  # deterministic RANSAC and mapper

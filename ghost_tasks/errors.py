@@ -7,3 +7,7 @@ class GhostError(Exception):
 
 class InputError(GhostError):
     """An input (video, folder, store, file) that cannot be used, with the reason."""
+
+
+class StorageFull(GhostError):
+    """A disk (store or scratch) has no room: says where and how many bytes were needed."""

@@ -34,10 +34,15 @@ class Frame:
 
 @dataclass(frozen=True)
 class Chunk:
-    """Frames [start, stop) go to SfM; labels are kept for [start, own_stop) only."""
+    """One SfM work unit: frames [start, stop) go to SfM, labels are kept for [own_start, own_stop).
+
+    Owned ranges partition the video, so each frame is labeled once. Before them, `warm-up`
+    frames give the first owned poses neighbours on both sides; after them, the horizon's
+    frames give the last owned frames their 5 s future in the same model."""
 
     chunk_index: int
     start: int
+    own_start: int
     own_stop: int
     stop: int
 
@@ -149,17 +154,16 @@ def _read_video(path: Path, config: FramesConfig) -> Iterator[Frame]:
 
 
 def plan_chunks(num_frames: int, config: FramesConfig) -> list[Chunk]:
-    """Chunks of `chunk_frames` owned frames, each reaching `chunk_overlap` frames further."""
-    if config.chunk_overlap < 0 or config.chunk_frames <= 0:
-        raise InputError("chunk_frames must be positive and chunk_overlap non-negative")
-    chunks = []
-    for chunk_index, start in enumerate(range(0, num_frames, config.chunk_frames)):
-        own_stop = min(start + config.chunk_frames, num_frames)
-        stop = min(own_stop + config.chunk_overlap, num_frames)
-        chunks.append(Chunk(chunk_index, start, own_stop, stop))
-    # A tiny tail chunk cannot be reconstructed alone: fold it into the previous one.
-    if len(chunks) > 1 and chunks[-1].own_stop - chunks[-1].start < config.min_frames:
-        tail = chunks.pop()
-        previous = chunks.pop()
-        chunks.append(Chunk(previous.chunk_index, previous.start, tail.own_stop, tail.stop))
-    return chunks
+    """Units of `chunk_frames` owned frames, `chunk_warmup` frames before and `chunk_overlap` after."""
+    if config.chunk_overlap < 0 or config.chunk_warmup < 0 or config.chunk_frames <= 0:
+        raise InputError("chunk_frames must be positive, chunk_overlap and chunk_warmup non-negative")
+    owned = [[own_start, min(own_start + config.chunk_frames, num_frames)]
+             for own_start in range(0, num_frames, config.chunk_frames)]
+    # A tiny tail cannot be reconstructed alone: the unit before it owns it too.
+    if len(owned) > 1 and owned[-1][1] - owned[-1][0] < config.min_frames:
+        tail_stop = owned.pop()[1]
+        owned[-1][1] = tail_stop
+    return [
+        Chunk(index, max(own_start - config.chunk_warmup, 0), own_start, own_stop, min(own_stop + config.chunk_overlap, num_frames))
+        for index, (own_start, own_stop) in enumerate(owned)
+    ]

@@ -51,10 +51,13 @@ def label_chunk(
     num_video_frames: int,
     work_dir: Path,
     config: LabelConfig,
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> ChunkLabels:
-    """Label the owned frames of `chunk`; `frame_paths[i]` is frame `chunk.start + i`."""
-    notify = progress or (lambda stage: logger.info("chunk %d: %s", chunk.chunk_index, stage))
+    """Label the owned frames of `chunk`; `frame_paths[i]` is frame `chunk.start + i`.
+
+    `progress(stage, done, total)` hears each stage as it starts (done 0 of total 1) and SfM's
+    own counts ("sfm extract", "sfm match", "sfm map") at least every 10 s."""
+    notify = progress or (lambda stage, done, total: logger.info("chunk %d: %s", chunk.chunk_index, stage))
     stage_seconds: dict[str, float] = {}
     clock = {"stage": None, "since": time.perf_counter()}
 
@@ -62,8 +65,8 @@ def label_chunk(
         now = time.perf_counter()
         if clock["stage"] is not None:
             stage_seconds[clock["stage"]] = now - clock["since"]
-        clock["stage"], clock["since"] = stage.split(" on ")[0], now
-        notify(stage)
+        clock["stage"], clock["since"] = stage, now
+        notify(stage, 0, 1)
 
     frame_indices = list(range(chunk.start, chunk.stop))
     report("keyframes")
@@ -71,11 +74,13 @@ def label_chunk(
     keyframe_of = np.arange(num_video_frames, dtype=np.int64)
     keyframe_of[chunk.start : chunk.stop] = keyframe_local
     keyframes = sorted(set(int(index) for index in keyframe_local))
-    report(f"sfm on {len(keyframes)} keyframes of {len(frame_indices)} frames")
+    report("sfm")
+    logger.info("chunk %d: sfm on %d keyframes of %d frames", chunk.chunk_index, len(keyframes), len(frame_indices))
     image_dir = frame_paths[0].parent
     names = [frame_paths[index - chunk.start].name for index in keyframes]
     try:
-        sfm = reconstruct(image_dir, names, work_dir, config.sfm)
+        sfm = reconstruct(image_dir, names, work_dir, config.sfm,
+                          lambda stage, done, total: notify(f"sfm {stage}", done, total))
     except SfmFailure as failure:
         # A chunk SfM cannot reconstruct still gets labels: every frame unregistered, with why.
         logger.warning("chunk %d: %s", chunk.chunk_index, failure)
@@ -85,7 +90,7 @@ def label_chunk(
     report("masks")
     labels = tuple(
         _label_frame(frame_index, num_video_frames, keyframe_of, sfm.models, heights, config)
-        for frame_index in range(chunk.start, chunk.own_stop)
+        for frame_index in range(chunk.own_start, chunk.own_stop)
     )
     report("done")
     return ChunkLabels(chunk, labels, sfm, heights, keyframe_local, stage_seconds)

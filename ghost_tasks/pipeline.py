@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 
 from ghost_tasks.config import FramesConfig, LabelConfig
-from ghost_tasks.errors import InputError
+from ghost_tasks.errors import GhostError, InputError, StorageFull
 from ghost_tasks.frames import Chunk, plan_chunks, read_frames
 from ghost_tasks.labeling import label_chunk
 from ghost_tasks.qc import STATUSES, summarize
@@ -30,6 +30,10 @@ Progress = Callable[[str, int, int], None]  # (stage, done, total)
 # Frames per frame shard: bounds the writer's memory (~0.7 GB at 720p) independently of the
 # SfM chunk length; frame shards are only a storage unit.
 FRAMES_PER_SHARD = 500
+# COLMAP scratch per frame beside the frames themselves (database, models): measured peaks
+# were 45 MiB for 150 synthetic 640x360 frames and 140 MiB for 300 KITTI frames, i.e.
+# ~0.2-0.3 MB per frame once the JPEG frames are taken out; 0.4 MB leaves a margin.
+SFM_SCRATCH_BYTES_PER_FRAME = 400_000
 
 
 @dataclass(frozen=True)
@@ -71,7 +75,7 @@ class ChunkOutcome:
 
 def chunk_bounds(chunk: Chunk) -> list[int]:
     """What makes two chunks the same work (with the video id and the label version)."""
-    return [chunk.chunk_index, chunk.start, chunk.own_stop, chunk.stop]
+    return [chunk.chunk_index, chunk.start, chunk.own_start, chunk.own_stop, chunk.stop]
 
 
 @dataclass(frozen=True)
@@ -98,7 +102,10 @@ def _frames_digest(content_sha256: str, config: FramesConfig) -> str:
     """A video id names content sampled with given settings: other fps/size is another video."""
     import hashlib
 
-    settings = json.dumps({"fps": config.fps, "size": config.size, "source_fps": config.source_fps}, sort_keys=True)
+    settings = {"fps": config.fps, "size": config.size, "source_fps": config.source_fps}
+    if config.image_format != "png":  # PNG stores keep their ids (lossless frames, as before)
+        settings |= {"image_format": config.image_format, "jpeg_quality": config.jpeg_quality}
+    settings = json.dumps(settings, sort_keys=True)
     return hashlib.sha256(f"{content_sha256}:{settings}".encode()).hexdigest()
 
 
@@ -120,11 +127,9 @@ def ingest_video(source_uri: str, store_uri: str, config: FramesConfig, progress
         width = height = 0
         num_frames = 0
         for frame in read_frames(local_path, config):
-            ok, encoded = cv2.imencode(".png", frame.image)
-            if not ok:
-                raise InputError(f"{source_uri}: frame {frame.frame_index} could not be encoded")
             height, width = frame.image.shape[:2]
-            buffer.append({"frame_index": frame.frame_index, "timestamp_s": frame.timestamp_s, "image_png": encoded.tobytes()})
+            buffer.append({"frame_index": frame.frame_index, "timestamp_s": frame.timestamp_s,
+                           "image": encode_frame(frame.image, config)})
             num_frames += 1
             progress("frames", num_frames, max(expected, num_frames))
             if len(buffer) == FRAMES_PER_SHARD:
@@ -145,6 +150,19 @@ def ingest_video(source_uri: str, store_uri: str, config: FramesConfig, progress
         }
         store.commit_frames(video_id, meta, shard_uris)
     return IngestResult(video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), False)
+
+
+def encode_frame(image, config: FramesConfig) -> bytes:
+    """A BGR frame as the store keeps it: JPEG at `jpeg_quality` or PNG (FramesConfig)."""
+    if config.image_format == "jpeg":
+        ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(config.jpeg_quality)])
+    elif config.image_format == "png":
+        ok, encoded = cv2.imencode(".png", image)
+    else:
+        raise GhostError(f"frame format must be jpeg or png, got {config.image_format!r}")
+    if not ok:
+        raise InputError(f"a {image.shape[1]}x{image.shape[0]} frame could not be encoded as {config.image_format}")
+    return encoded.tobytes()
 
 
 def _expected_frames(path: Path, config: FramesConfig) -> int:
@@ -179,20 +197,13 @@ def label_video_chunk(
             logger.info("%s chunk %d: reusing staged shard %s", video_id, chunk.chunk_index, outcome.shard_uri)
             return outcome
     started = time.perf_counter()
-    stages = ("keyframes", "sfm", "camera height", "masks")
+    _check_scratch(store.frame_bytes(video_id, chunk.start, chunk.stop), chunk)
     with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{chunk.chunk_index}-") as scratch:
         frames_dir = Path(scratch) / "frames"
         paths = [Path(path) for path in store.materialize_frames(video_id, chunk.start, chunk.stop, frames_dir)]
 
-        reached = {"done": 0}
-
-        def report(stage: str) -> None:
-            if stage == "done":
-                reached["done"] = len(stages)
-            else:
-                known = next((index for index, name in enumerate(stages) if stage.startswith(name)), None)
-                reached["done"] = max(reached["done"], known if known is not None else 0)
-            progress(f"chunk {chunk.chunk_index}: {stage}", reached["done"], len(stages))
+        def report(stage: str, done: int, total: int) -> None:
+            progress(f"chunk {chunk.chunk_index} {stage}", done, total)
 
         result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, report)
         frame_table = store.frames(video_id)
@@ -229,6 +240,20 @@ def label_video_chunk(
         shard_uri = store.write_label_chunk(video_id, config.label_version, chunk.chunk_index, rows, model_files,
                                             outcome.as_chunk_meta(chunk))
     return replace(outcome, shard_uri=shard_uri)
+
+
+def _check_scratch(frame_bytes: int, chunk: Chunk) -> None:
+    """Refuse a unit whose scratch (frames + COLMAP database) cannot fit, before SfM starts:
+    COLMAP on a full disk fails deep inside, far from the reason."""
+    import shutil
+
+    folder = tempfile.gettempdir()
+    needed = frame_bytes + SFM_SCRATCH_BYTES_PER_FRAME * (chunk.stop - chunk.start)
+    free = shutil.disk_usage(folder).free
+    if free < needed:
+        raise StorageFull(f"no space left for scratch in {folder}: unit {chunk.chunk_index} "
+                          f"(frames {chunk.start}-{chunk.stop - 1}) needs about {needed:,} bytes, {free:,} free "
+                          f"(set TMPDIR to a larger disk)")
 
 
 def _png(mask) -> bytes:

@@ -4,10 +4,14 @@ The paper's recipe (1000 SIFT features, ratio 0.7, 30 inliers, one SIMPLE_RADIAL
 camera per video, incremental mapper) plus what real footage needed, each measured:
 - COLMAP 4 treats fisheye pairs without a focal prior as degenerate (0 verified pairs), so
   fisheye cameras always get a focal prior, taken from a self-calibration pass.
-- `auto` picks the camera model per video: a short self-calibration pass runs each candidate
-  and keeps the one that registers most frames at the lowest reprojection error.
+- `auto` picks the camera model per reconstruction: it maps once with SIMPLE_RADIAL (no focal
+  prior needed), refits the other candidates by bundle adjustment on that model and keeps the
+  lowest reprojection error; only when SIMPLE_RADIAL registers few frames are the others
+  mapped from scratch (then most frames, then lowest error).
 - Pure forward motion defeats COLMAP's initial-pair test; the mapper retries with relaxed
   initialisation when the default leaves most frames unregistered.
+- COLMAP's extraction and matching calls report nothing until they return, so a watcher thread
+  counts the feature database's rows (and the mapper's registrations) and reports progress.
 pycolmap is imported inside functions: imported before prefect it aborts the process at exit.
 """
 
@@ -15,6 +19,9 @@ from __future__ import annotations
 
 import logging
 import shutil
+import sqlite3
+import threading
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -25,6 +32,10 @@ from ghost_tasks.config import CAMERA_MODEL_CHOICES, SfmConfig
 from ghost_tasks.errors import GhostError
 
 logger = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int], None]  # (stage, done, total)
+PROGRESS_INTERVAL_S = 10.0  # issue 10: progress at least every 30 s during SfM
+REFIT_MAX_ITERATIONS = 30  # bundle adjustment of an `auto` candidate on the mapped model
 
 
 class SfmFailure(GhostError):
@@ -67,13 +78,65 @@ class _Attempt:
     notes: tuple[str, ...]
 
 
+class _Watcher:
+    """Calls `progress(stage, done, total)` every PROGRESS_INTERVAL_S while a COLMAP call runs.
+
+    `count()` is polled from this thread: rows of the feature database (read-only SQLite, so
+    COLMAP's writer is never blocked) or the mapper's registrations. Errors while polling
+    (a locked database) keep the last count; the watcher never fails the reconstruction."""
+
+    def __init__(self, progress: Progress | None, stage: str, total: int, count: Callable[[], int]) -> None:
+        self.progress, self.stage, self.total, self.count = progress, stage, total, count
+        self.stopped = threading.Event()
+        self.done = 0
+        self.thread = threading.Thread(target=self._run, name=f"sfm-progress-{stage}", daemon=True)
+
+    def _poll(self) -> None:
+        try:
+            self.done = min(max(int(self.count()), self.done), self.total)
+        except (sqlite3.Error, OSError):
+            pass
+        if self.progress is not None:
+            self.progress(self.stage, self.done, self.total)
+        logger.debug("sfm %s: %d/%d", self.stage, self.done, self.total)
+
+    def _run(self) -> None:
+        while not self.stopped.wait(PROGRESS_INTERVAL_S):
+            self._poll()
+
+    def __enter__(self) -> "_Watcher":
+        if self.progress is not None:
+            self.progress(self.stage, 0, self.total)
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stopped.set()
+        self.thread.join()
+        if exc[0] is None:
+            self.done = self.total if self.stage != "map" else self.done
+            self._poll()
+
+
+def _count_rows(database: Path, table: str) -> Callable[[], int]:
+    def count() -> int:
+        with sqlite3.connect(f"file:{database}?mode=ro", uri=True, timeout=0.5) as connection:
+            return int(connection.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0])  # noqa: S608 (fixed names)
+
+    return count
+
+
 def frame_index_of(image_name: str) -> int:
     """Frame images are named by their 0-based index in the sampled sequence."""
     return int(Path(image_name).stem)
 
 
-def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config: SfmConfig) -> SfmResult:
-    """Reconstruct the frames `image_names` of `image_dir`; scratch files go to `work_dir`."""
+def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config: SfmConfig,
+                progress: Progress | None = None) -> SfmResult:
+    """Reconstruct the frames `image_names` of `image_dir`; scratch files go to `work_dir`.
+
+    `progress(stage, done, total)` hears "extract" (frames), "match" (pairs) and "map"
+    (frames registered) at least every PROGRESS_INTERVAL_S."""
     import pycolmap
 
     _validate(config)
@@ -86,29 +149,103 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config:
         )
     notes: list[str] = []
     database = work_dir / "features.db"
-    _extract_features(database, image_dir, image_names, config)
+    _extract_features(database, image_dir, image_names, config, progress)
 
     if config.intrinsics is not None:
         model_name, params, prior = config.camera_model, tuple(config.intrinsics), True
-    elif config.camera_model == "auto" or config.mapper == "global":
-        model_name, params, calibration_notes, calibration = _self_calibrate(
-            database, image_dir, image_names, work_dir, config
-        )
+    elif config.mapper == "incremental" and config.camera_model == "auto":
+        return _auto_incremental(database, image_dir, work_dir, config, notes, progress)
+    elif config.mapper == "global":
+        # GLOMAP needs a focal prior: a short incremental pass on the first frames gives it.
+        model_name, params, calibration_notes = _self_calibrate(database, image_dir, image_names, work_dir, config)
         notes.extend(calibration_notes)
         prior = True
-        if calibration is not None and config.mapper == "incremental":
-            # The calibration pass already covered every frame with this model: reuse it.
-            notes.extend(calibration.notes)
-            return _collect(calibration, model_name, work_dir / "sparse", notes, config)
     else:
         model_name, params, prior = config.camera_model, None, config.camera_model in FISHEYE_MODELS
         if prior:
             notes.append(f"{model_name}: focal prior {config.focal_length_factor} x max(W, H)")
 
     _set_camera(database, model_name, params, prior, config)
-    attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=config.intrinsics is not None)
+    attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=config.intrinsics is not None,
+                             progress=progress)
     notes.extend(attempt.notes)
     return _collect(attempt, model_name, work_dir / "sparse", notes, config)
+
+
+def _auto_incremental(database: Path, image_dir: Path, work_dir: Path, config: SfmConfig, notes: list[str],
+                      progress: Progress | None) -> SfmResult:
+    """Map once with the first candidate, refit the others on that model, keep the best fit."""
+    first, *others = _candidates_first_without_prior(config)
+    _set_camera(database, first, None, False, config)
+    attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=False, progress=progress)
+    notes.extend(attempt.notes)
+    num_images = _num_images(database)
+    results = [(first, attempt, work_dir / "sparse")]
+    remap = attempt.registered < config.auto_remap_below * num_images
+    best = _largest(attempt.reconstructions)
+    focal = float(best.cameras[next(iter(best.cameras))].mean_focal_length()) if best is not None else None
+    for model_name in others:
+        if remap:
+            candidate_db = work_dir / f"candidate_{model_name}.db"
+            shutil.copyfile(database, candidate_db)
+            params = _default_params(model_name, focal, *_camera_size(candidate_db)) if focal else None
+            _set_camera(candidate_db, model_name, params, model_name in FISHEYE_MODELS or params is not None, config)
+            out_dir = work_dir / f"sparse_{model_name}"
+            candidate = _match_and_map(candidate_db, image_dir, out_dir, config, fixed=False, progress=progress)
+            results.append((model_name, candidate, out_dir))
+        elif attempt.reconstructions:
+            results.append((model_name, _refit(attempt, model_name), work_dir / f"sparse_{model_name}"))
+    for model_name, candidate, _ in results:
+        how = "mapped" if model_name == first or remap else "refit on its model"
+        notes.append(f"auto {model_name} ({how}): {candidate.registered}/{num_images} frames, "
+                     f"reprojection error {candidate.reprojection_error:.3f} px")
+        logger.info(notes[-1])
+    model_name, chosen, out_dir = _pick(results)
+    notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
+    logger.info(notes[-1])
+    return _collect(chosen, model_name, out_dir, notes, config)
+
+
+def _candidates_first_without_prior(config: SfmConfig) -> list[str]:
+    """SIMPLE_RADIAL needs no focal prior, so it goes first and gives the others theirs."""
+    candidates = list(config.auto_candidates) if config.camera_model == "auto" else [config.camera_model]
+    if "SIMPLE_RADIAL" in candidates:
+        candidates.remove("SIMPLE_RADIAL")
+        candidates.insert(0, "SIMPLE_RADIAL")
+    return candidates
+
+
+def _pick(results: list):
+    """Most frames registered (within 5 %), then the lowest mean reprojection error."""
+    most = max(result[1].registered for result in results)
+    eligible = [result for result in results if result[1].registered >= 0.95 * most]
+    return min(eligible, key=lambda result: result[1].reprojection_error)
+
+
+def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
+    """The same poses and points under another camera model, refined by bundle adjustment."""
+    import pycolmap
+
+    options = pycolmap.BundleAdjustmentOptions()
+    options.refine_focal_length = True
+    options.refine_extra_params = True
+    options.refine_principal_point = False
+    options.print_summary = False
+    # From another model's poses the fit converges within a few 0.01 px by then (74 full
+    # iterations took 8.6 s on 150 frames); a candidate that is still worse is not the lens.
+    options.ceres.solver_options.max_num_iterations = REFIT_MAX_ITERATIONS
+    reconstructions = {}
+    for key, reconstruction in attempt.reconstructions.items():
+        refit = pycolmap.Reconstruction(reconstruction)
+        for camera_id, camera in reconstruction.cameras.items():
+            params = _default_params(model_name, float(camera.mean_focal_length()), camera.width, camera.height)
+            replacement = pycolmap.Camera(model=model_name, width=camera.width, height=camera.height, params=list(params))
+            replacement.camera_id = camera_id
+            refit.cameras[camera_id] = replacement
+        pycolmap.bundle_adjustment(refit, options)
+        reconstructions[key] = refit
+    errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
+    return _Attempt(reconstructions, attempt.registered, float(np.mean(errors)) if errors else float("inf"), ())
 
 
 def _validate(config: SfmConfig) -> None:
@@ -133,7 +270,8 @@ def _device(config: SfmConfig):
     return pycolmap.Device.cuda if use_cuda else pycolmap.Device.cpu
 
 
-def _extract_features(database: Path, image_dir: Path, image_names: list[str], config: SfmConfig) -> None:
+def _extract_features(database: Path, image_dir: Path, image_names: list[str], config: SfmConfig,
+                      progress: Progress | None = None) -> None:
     import pycolmap
 
     reader = pycolmap.ImageReaderOptions()
@@ -141,16 +279,18 @@ def _extract_features(database: Path, image_dir: Path, image_names: list[str], c
     reader.default_focal_length_factor = config.focal_length_factor
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.sift.max_num_features = config.max_num_features
+    extraction.sift.first_octave = config.first_octave
     extraction.num_threads = config.num_threads
-    pycolmap.extract_features(
-        database,
-        image_dir,
-        image_names=list(image_names),
-        camera_mode=pycolmap.CameraMode.SINGLE,
-        reader_options=reader,
-        extraction_options=extraction,
-        device=_device(config),
-    )
+    with _Watcher(progress, "extract", len(image_names), _count_rows(database, "keypoints")):
+        pycolmap.extract_features(
+            database,
+            image_dir,
+            image_names=list(image_names),
+            camera_mode=pycolmap.CameraMode.SINGLE,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=_device(config),
+        )
 
 
 def _set_camera(database: Path, model_name: str, params, prior_focal: bool, config: SfmConfig) -> None:
@@ -180,19 +320,20 @@ def _default_params(model_name: str, focal: float, width: int, height: int) -> t
     return tuple(values.get(name, 0.0) for name in MODEL_PARAMS[model_name])
 
 
-def _match_and_map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, fixed: bool) -> _Attempt:
-    _match(database, config)
+def _match_and_map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, fixed: bool,
+                   progress: Progress | None = None) -> _Attempt:
+    _match(database, config, progress)
     if out_dir.exists():
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
     num_images = _num_images(database)
-    attempt = _map(database, image_dir, out_dir, config, relaxed=False, fixed=fixed)
+    attempt = _map(database, image_dir, out_dir, config, relaxed=False, fixed=fixed, progress=progress)
     if config.mapper == "incremental" and attempt.registered < 0.5 * num_images:
         relaxed_dir = out_dir.with_name(out_dir.name + "_relaxed")
         if relaxed_dir.exists():
             shutil.rmtree(relaxed_dir)
         relaxed_dir.mkdir(parents=True)
-        retry = _map(database, image_dir, relaxed_dir, config, relaxed=True, fixed=fixed)
+        retry = _map(database, image_dir, relaxed_dir, config, relaxed=True, fixed=fixed, progress=progress)
         note = (
             f"default init registered {attempt.registered}/{num_images} frames (forward motion "
             f"defeats the initial pair); relaxed init registered {retry.registered}"
@@ -217,13 +358,14 @@ def _num_images(database: Path) -> int:
         db.close()
 
 
-def _match(database: Path, config: SfmConfig) -> None:
+def _match(database: Path, config: SfmConfig, progress: Progress | None = None) -> None:
     import pycolmap
 
     db = pycolmap.Database.open(database)
     try:
         db.clear_matches()
         db.clear_two_view_geometries()
+        num_images = db.num_images()
     finally:
         db.close()
     matching = pycolmap.FeatureMatchingOptions()
@@ -236,16 +378,20 @@ def _match(database: Path, config: SfmConfig) -> None:
     verification = pycolmap.TwoViewGeometryOptions()
     verification.min_num_inliers = config.min_num_inliers
     verification.ransac.random_seed = config.random_seed
-    pycolmap.match_sequential(
-        database,
-        matching_options=matching,
-        pairing_options=pairing,
-        verification_options=verification,
-        device=_device(config),
-    )
+    # Pairs the sequential matcher will try: each frame with its `overlap` successors.
+    pairs = sum(min(config.overlap, num_images - 1 - index) for index in range(num_images))
+    with _Watcher(progress, "match", max(pairs, 1), _count_rows(database, "two_view_geometries")):
+        pycolmap.match_sequential(
+            database,
+            matching_options=matching,
+            pairing_options=pairing,
+            verification_options=verification,
+            device=_device(config),
+        )
 
 
-def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, relaxed: bool, fixed: bool) -> _Attempt:
+def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, relaxed: bool, fixed: bool,
+         progress: Progress | None = None) -> _Attempt:
     import pycolmap
 
     if config.mapper == "global":
@@ -256,7 +402,8 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
         if fixed:
             options.mapper.bundle_adjustment.refine_focal_length = False
             options.mapper.bundle_adjustment.refine_extra_params = False
-        reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
+        with _Watcher(progress, "map", _num_images(database), lambda: 0):
+            reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
     else:
         options = pycolmap.IncrementalPipelineOptions()
         options.num_threads = config.num_threads
@@ -264,6 +411,8 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
         options.min_model_size = config.min_model_frames
         options.mapper.num_threads = config.num_threads
         options.mapper.random_seed = config.random_seed
+        options.ba_global_frames_ratio = config.ba_global_frames_ratio
+        options.ba_global_points_ratio = config.ba_global_points_ratio
         if relaxed:
             options.mapper.init_min_tri_angle = config.relaxed_init_min_tri_angle
             options.mapper.init_max_forward_motion = config.relaxed_init_max_forward_motion
@@ -273,7 +422,15 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
             options.ba_refine_extra_params = False
             options.mapper.abs_pose_refine_focal_length = False
             options.mapper.abs_pose_refine_extra_params = False
-        reconstructions = pycolmap.incremental_mapping(database, image_dir, out_dir, options)
+        registered = [0]
+
+        def next_image() -> None:  # called by the mapper after each registration
+            registered[0] += 1
+
+        # The initial pair registers two frames before the first next-image call.
+        with _Watcher(progress, "map", _num_images(database), lambda: registered[0] + 2 if registered[0] else 0):
+            reconstructions = pycolmap.incremental_mapping(database, image_dir, out_dir, options,
+                                                           next_image_callback=next_image)
     reconstructions = {
         key: rec for key, rec in reconstructions.items() if rec.num_reg_images() >= config.min_model_frames
     }
@@ -284,20 +441,14 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
 
 def _self_calibrate(
     database: Path, image_dir: Path, image_names: list[str], work_dir: Path, config: SfmConfig
-) -> tuple[str, tuple[float, ...], list[str], _Attempt | None]:
+) -> tuple[str, tuple[float, ...], list[str]]:
     """Pick the camera model (and a focal prior) from a short pass over the first frames.
 
     SIMPLE_RADIAL needs no focal prior, so it runs first and its refined focal becomes the
     prior for fisheye candidates, which COLMAP 4 cannot verify without one.
     """
     subset = image_names[: config.calibration_frames]
-    if config.camera_model == "auto":
-        candidates = list(config.auto_candidates)
-    else:
-        candidates = [config.camera_model]
-    if "SIMPLE_RADIAL" in candidates:
-        candidates.remove("SIMPLE_RADIAL")
-        candidates.insert(0, "SIMPLE_RADIAL")
+    candidates = _candidates_first_without_prior(config)
     notes: list[str] = []
     calibration_db = work_dir / "calibration.db"
     if len(subset) == len(image_names):
@@ -337,13 +488,10 @@ def _self_calibrate(
             f"self-calibration failed: no camera model ({', '.join(candidates)}) reconstructed "
             f"the first {len(subset)} frames"
         )
-    most_registered = max(result[2].registered for result in results)
-    eligible = [result for result in results if result[2].registered >= 0.95 * most_registered]
-    model_name, params, attempt = min(eligible, key=lambda result: result[2].reprojection_error)
+    model_name, attempt, params = _pick([(name, attempt, params) for name, params, attempt in results])
     notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
     logger.info(notes[-1])
-    covered_all = len(subset) == len(image_names)
-    return model_name, params, notes, attempt if covered_all else None
+    return model_name, params, notes
 
 
 def _camera_size(database: Path) -> tuple[int, int]:

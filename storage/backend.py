@@ -9,16 +9,19 @@ Manifests are only ever written with `put_once`, which is what makes commits rac
 
 from __future__ import annotations
 
+import errno
 import io
 import logging
 import os
 import posixpath
 import secrets
+import shutil
 import threading
 import time
 from dataclasses import dataclass
 from typing import BinaryIO
 
+from ghost_tasks.errors import StorageFull
 from storage.names import TEMP_TAG
 
 logger = logging.getLogger(__name__)
@@ -88,6 +91,25 @@ class CountingReader(io.RawIOBase):
         super().close()
 
 
+def raise_if_full(error: OSError, path: str, needed: int) -> None:
+    """A full disk becomes one clear StorageFull naming the path and the bytes it needed."""
+    if error.errno not in (errno.ENOSPC, errno.EDQUOT):
+        return
+    directory = os.path.dirname(path) or "."
+    while not os.path.isdir(directory) and os.path.dirname(directory) != directory:
+        directory = os.path.dirname(directory)
+    free = shutil.disk_usage(directory).free
+    raise StorageFull(f"no space left on the disk of {directory}: writing {path} needs {needed:,} bytes, "
+                      f"{free:,} free") from None
+
+
+def _remove_quietly(path: str) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
 def _temp_name(path: str) -> str:
     return f"{path}{TEMP_TAG}{os.getpid()}-{secrets.token_hex(4)}"
 
@@ -121,12 +143,17 @@ class LocalBackend:
         return os.path.relpath(path, self.root).replace(os.sep, "/")
 
     def _write_temp(self, final: str, data: bytes) -> str:
-        os.makedirs(os.path.dirname(final), exist_ok=True)
         temp = _temp_name(final)
-        with open(temp, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
+        try:
+            os.makedirs(os.path.dirname(final), exist_ok=True)
+            with open(temp, "wb") as handle:
+                handle.write(data)
+                handle.flush()
+                os.fsync(handle.fileno())
+        except OSError as error:
+            _remove_quietly(temp)  # never leave a half-written temp file behind
+            raise_if_full(error, final, len(data))
+            raise
         return temp
 
     def _sync_dir(self, directory: str) -> None:

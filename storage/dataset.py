@@ -7,6 +7,7 @@ parent is shared across a fork.
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -19,6 +20,8 @@ from ghost_tasks.errors import InputError
 
 if TYPE_CHECKING:
     from storage.store import Store
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -37,21 +40,27 @@ def _decode(data: bytes, flags: int) -> np.ndarray:
 
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if image is None:
-        raise InputError("stored PNG cannot be decoded")
+        raise InputError("stored image cannot be decoded")
     return image
 
 
 class LabelledFrames(torch.utils.data.Dataset):
-    def __init__(self, store_uri: str, storage_options: dict, version: str, frames: list[FrameRef]) -> None:
+    """A damaged shard (checksum, decoding) stops the reader with the shard's name; with
+    `skip_damaged` its samples are replaced by the next readable one, each logged once."""
+
+    def __init__(self, store_uri: str, storage_options: dict, version: str, frames: list[FrameRef],
+                 skip_damaged: bool = False) -> None:
         self.store_uri = store_uri
         self.storage_options = storage_options
         self.version = version
         self.frames = frames
+        self.skip_damaged = skip_damaged
         self._store: Store | None = None
         self._pid: int | None = None
 
     @classmethod
-    def from_store(cls, store: "Store", version: str, videos: Iterable[str] | None, statuses: Iterable[str] | None):
+    def from_store(cls, store: "Store", version: str, videos: Iterable[str] | None, statuses: Iterable[str] | None,
+                   skip_damaged: bool = False):
         table = store.labels(version).to_pylist()
         wanted_videos = None if videos is None else set(videos)
         wanted_statuses = None if statuses is None else set(statuses)
@@ -71,7 +80,7 @@ class LabelledFrames(torch.utils.data.Dataset):
             if (wanted_videos is None or row["video_id"] in wanted_videos)
             and (wanted_statuses is None or row["status"] in wanted_statuses)
         ]
-        return cls(store.uri, store.storage_options, version, frames)
+        return cls(store.uri, store.storage_options, version, frames, skip_damaged)
 
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_store": None, "_pid": None}
@@ -88,9 +97,20 @@ class LabelledFrames(torch.utils.data.Dataset):
         return len(self.frames)
 
     def __getitem__(self, index: int) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        for attempt in range(len(self.frames)):
+            ref = self.frames[(index + attempt) % len(self.frames)]
+            try:
+                return self._read(ref)
+            except InputError as error:
+                message = f"video {ref.video_id} frame {ref.frame_index}: {error}"
+                if not self.skip_damaged:
+                    raise InputError(f"{message} (run `ghost store verify`; pass --skip-damaged to train around it)") from None
+                logger.warning("skipping damaged sample: %s", message)
+        raise InputError(f"every sample of label version {self.version} is damaged")
+
+    def _read(self, ref: FrameRef) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
         import cv2  # noqa: PLC0415
 
-        ref = self.frames[index]
         store = self._opened()
         image = cv2.cvtColor(_decode(store.read_frame(ref.video_id, ref.frame_index), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         mask_png = store.read_mask(ref.video_id, self.version, ref.frame_index)

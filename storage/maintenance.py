@@ -117,7 +117,7 @@ def check_shard(store: "Store", rel: str, expected_bytes: int | None, expected_r
             problems.append(f"{uri}: checksum mismatch (content sha256 {hexdigest}...)")
         reader.seek(0)
         try:
-            parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"))
+            parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), page_checksum_verification=True)
             rows = sum(parquet_file.read_row_group(group).num_rows for group in range(parquet_file.num_row_groups))
         except (pa.ArrowInvalid, OSError) as error:
             return problems + [f"{uri}: unreadable parquet: {error}"]
@@ -172,8 +172,12 @@ def gc(store: "Store", older_than_s: float) -> list[str]:
     return removed
 
 
-def export(store: "Store", out_dir: str, version: str) -> list[str]:
-    """DIR/<video>/masks/<frame:06d>.png (status ok), DIR/<video>/frames.csv, DIR/<video>/models/<name>/*."""
+def export(store: "Store", out_dir: str, version: str, skip_damaged: bool = False) -> list[str]:
+    """DIR/<video>/masks/<frame:06d>.png (status ok), DIR/<video>/frames.csv, DIR/<video>/models/<name>/*.
+
+    A mask in a damaged shard stops the export with the shard's name, or with `skip_damaged`
+    is left out (logged, and listed in DIR/damaged.txt)."""
+    damaged: list[str] = []
     written = []
 
     def write(path: str, data: bytes) -> None:
@@ -193,7 +197,15 @@ def export(store: "Store", out_dir: str, version: str) -> list[str]:
         )
         for row in rows:
             if row["status"] == "ok" and row["has_mask"]:
-                mask = store.read_mask(video_id, version, row["frame_index"])
+                try:
+                    mask = store.read_mask(video_id, version, row["frame_index"])
+                except InputError as error:
+                    if not skip_damaged:
+                        raise InputError(f"video {video_id} frame {row['frame_index']}: {error} "
+                                         f"(run `ghost store verify`; --skip-damaged leaves it out)") from None
+                    logger.warning("export: skipping video %s frame %d: %s", video_id, row["frame_index"], error)
+                    damaged.append(f"{video_id} {row['frame_index']} {error}")
+                    continue
                 write(os.path.join(video_dir, "masks", f"{row['frame_index']:06d}.png"), mask)
         text = io.StringIO()
         writer = csv.writer(text, lineterminator="\n")
@@ -204,5 +216,7 @@ def export(store: "Store", out_dir: str, version: str) -> list[str]:
         for model_name, files in sorted(store.models(video_id, version).items()):
             for filename, data in sorted(files.items()):
                 write(os.path.join(video_dir, "models", model_name, filename), data)
+    if damaged:
+        write(os.path.join(out_dir, "damaged.txt"), ("\n".join(damaged) + "\n").encode())
     logger.info("exported %d files for label version %s to %s", len(written), version, out_dir)
     return written

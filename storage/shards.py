@@ -23,6 +23,9 @@ from ghost_tasks.errors import InputError
 from storage.names import SCHEMA_VERSION, check_model_file, check_model_name
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+JPEG_SIGNATURE = b"\xff\xd8\xff"
+# Frames are stored as JPEG (default) or PNG bytes; the suffix names the format for readers.
+FRAME_SUFFIXES = {PNG_SIGNATURE: ".png", JPEG_SIGNATURE: ".jpg"}
 INDEX_KEY = b"ghost.index"
 HEADER_KEY = b"ghost.header"
 
@@ -110,6 +113,10 @@ def _encode(table: pa.Table, header: dict, index: dict, stats_columns: list[str]
         row_group_size=config.row_group_rows,
         compression=config.compression,
         write_statistics=stats_columns,  # never statistics over image bytes (they embed min/max)
+        # A CRC per page: a flipped byte inside an image fails its read, naming the shard,
+        # instead of decoding as a silently wrong frame (issue 11; uncompressed pages have
+        # no other integrity check). Readers verify it (Store._parquet).
+        write_page_checksum=True,
     )
     data = sink.getvalue()
     return EncodedShard(data, hashlib.sha256(data).hexdigest(), index)
@@ -120,6 +127,18 @@ def _finite(value: Any, what: str) -> float:
     if not math.isfinite(number):
         raise InputError(f"{what} must be finite, got {value!r}")
     return number
+
+
+def image_suffix(data: bytes) -> str | None:
+    """".png" or ".jpg" for encoded frame bytes, None for anything else."""
+    return next((suffix for signature, suffix in FRAME_SUFFIXES.items() if bytes(data[: len(signature)]) == signature), None)
+
+
+def _frame_image(data: Any, what: str) -> tuple[bytes, str]:
+    suffix = image_suffix(data) if isinstance(data, (bytes, bytearray, memoryview)) else None
+    if suffix is None:
+        raise InputError(f"{what} is not JPEG or PNG bytes")
+    return bytes(data), suffix
 
 
 def _png(data: Any, what: str) -> bytes:
@@ -149,15 +168,17 @@ def _frame_index(row: Mapping, what: str) -> int:
 
 
 def encode_frames(video_id: str, chunk_index: int, rows: Iterable[Mapping], config: ShardConfig) -> EncodedShard:
+    """Rows hold `image`: the frame encoded as JPEG or PNG (the ingest's FramesConfig decides)."""
     what = f"frames of {video_id} chunk {chunk_index}"
     clean = []
     for row in rows:
         index = _frame_index(row, what)
+        image, suffix = _frame_image(row.get("image"), f"{what}: frame {index}")
         clean.append(
             {
                 "frame_index": index,
                 "timestamp_s": _finite(row.get("timestamp_s"), f"{what}: timestamp_s"),
-                "image": {"bytes": _png(row.get("image_png"), f"{what}: frame {index}"), "path": f"{video_id}/{index:06d}.png"},
+                "image": {"bytes": image, "path": f"{video_id}/{index:06d}{suffix}"},
             }
         )
     clean = _sorted_unique(clean, what)

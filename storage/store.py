@@ -24,7 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ghost_tasks.errors import InputError
-from storage.backend import FsspecBackend, LocalBackend
+from storage.backend import FsspecBackend, LocalBackend, raise_if_full
 from storage.names import (
     GC_GRACE_S,
     SCHEMA_VERSION,
@@ -38,7 +38,16 @@ from storage.names import (
     resolve_store_uri,
     shard_name,
 )
-from storage.shards import LABEL_INDEX_COLUMNS, ShardConfig, ShardFooter, encode_frames, encode_labels, encode_models, read_footer
+from storage.shards import (
+    LABEL_INDEX_COLUMNS,
+    ShardConfig,
+    ShardFooter,
+    encode_frames,
+    encode_labels,
+    encode_models,
+    image_suffix,
+    read_footer,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -174,7 +183,8 @@ class Store:
                 reader = self.backend.open_read(rel)
                 # On object stores, coalesce a row group's column chunks into one ranged GET.
                 remote = not isinstance(self.backend, LocalBackend)
-                parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), pre_buffer=remote)
+                parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), pre_buffer=remote,
+                                              page_checksum_verification=True)
             except FileNotFoundError:
                 raise InputError(f"missing shard {self.backend.uri_of(rel)}") from None
             except (pa.ArrowInvalid, OSError) as error:
@@ -327,26 +337,39 @@ class Store:
         return location
 
     def read_frame(self, video_id: str, frame_index: int) -> bytes:
-        """PNG bytes of one frame: one row group read (after the shard footer, cached)."""
+        """Encoded bytes (JPEG or PNG) of one frame: one row group read (after the shard footer, cached)."""
         location = self._frame_location(video_id, frame_index)
         cell = self._read_cell(location.shard, location.row_group, location.row, "image")
         return cell["bytes"]
 
     def iter_frames(self, video_id: str, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, bytes]]:
-        """(frame_index, PNG bytes) for committed frames with start <= frame_index < stop, in order."""
+        """(frame_index, encoded bytes) for committed frames with start <= frame_index < stop, in order."""
         indices = self.frames(video_id)["frame_index"].to_pylist()
         for frame_index in indices:
             if frame_index >= start and (stop is None or frame_index < stop):
                 yield frame_index, self.read_frame(video_id, frame_index)
 
+    def frame_bytes(self, video_id: str, start: int, stop: int | None) -> int:
+        """Stored bytes of frames [start, stop), estimated from shard sizes (no data read)."""
+        total = 0.0
+        for entry in self._frames_manifest(video_id)["shards"]:
+            inside = sum(1 for index in entry["frame_index"] if index >= start and (stop is None or index < stop))
+            total += entry["bytes"] * inside / max(entry["num_rows"], 1)
+        return int(total)
+
     def materialize_frames(self, video_id: str, start: int, stop: int | None, local_dir: str | os.PathLike) -> list[str]:
-        """Write frames as `{frame_index:06d}.png` into a local scratch folder (COLMAP reads files)."""
+        """Write frames as `{frame_index:06d}.jpg|.png` (their stored bytes) into a local scratch
+        folder: COLMAP reads files. Only [start, stop) is written, so scratch is one work unit's."""
         os.makedirs(local_dir, exist_ok=True)
         paths = []
         for frame_index, data in self.iter_frames(video_id, start, stop):
-            path = os.path.join(os.fspath(local_dir), f"{frame_index:06d}.png")
-            with open(path, "wb") as handle:
-                handle.write(data)
+            path = os.path.join(os.fspath(local_dir), f"{frame_index:06d}{image_suffix(data) or '.png'}")
+            try:
+                with open(path, "wb") as handle:
+                    handle.write(data)
+            except OSError as error:
+                raise_if_full(error, path, len(data))
+                raise
             paths.append(path)
         return paths
 
@@ -569,10 +592,10 @@ class Store:
 
     # ---------------------------------------------------------------- maintenance and readers
 
-    def export(self, out_dir: str | os.PathLike, version: str | None = None) -> list[str]:
+    def export(self, out_dir: str | os.PathLike, version: str | None = None, skip_damaged: bool = False) -> list[str]:
         from storage.maintenance import export  # noqa: PLC0415
 
-        return export(self, os.fspath(out_dir), self._resolve_version(version))
+        return export(self, os.fspath(out_dir), self._resolve_version(version), skip_damaged)
 
     def info(self) -> dict:
         from storage.maintenance import info  # noqa: PLC0415
@@ -591,8 +614,8 @@ class Store:
         return gc(self, older_than_s)
 
     def torch_dataset(self, version: str | None = None, videos: Iterable[str] | None = None,
-                      statuses: Iterable[str] | None = ("ok",)):
+                      statuses: Iterable[str] | None = ("ok",), skip_damaged: bool = False):
         """Map-style torch Dataset of (RGB uint8 HxWx3, mask uint8 HxW 0/255, meta)."""
         from storage.dataset import LabelledFrames  # noqa: PLC0415
 
-        return LabelledFrames.from_store(self, self._resolve_version(version), videos, statuses)
+        return LabelledFrames.from_store(self, self._resolve_version(version), videos, statuses, skip_damaged)

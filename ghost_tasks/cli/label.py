@@ -8,7 +8,7 @@ import os
 import sys
 from dataclasses import replace
 
-from ghost_tasks.config import CAMERA_MODEL_CHOICES, LabelConfig, parse_size
+from ghost_tasks.config import CAMERA_MODEL_CHOICES, FramesConfig, LabelConfig, parse_size
 from ghost_tasks.errors import GhostError
 
 logger = logging.getLogger(__name__)
@@ -38,7 +38,10 @@ def register(subparsers) -> None:
     label.add_argument("--size", default="1280x720", help="WxH box to fit frames in, or 'native' (default 1280x720)")
     label.add_argument("--fps", type=float, default=10.0, help="sampling rate (default 10)")
     label.add_argument("--source-fps", type=float, default=10.0, help="frame rate of image folders (default 10)")
-    label.add_argument("--chunk-frames", type=int, default=12000, help="frames per SfM chunk (default 12000)")
+    label.add_argument("--chunk-frames", type=int, default=FramesConfig.chunk_frames,
+                       help=f"frames each SfM work unit labels (default {FramesConfig.chunk_frames}, docs/labeling.md)")
+    label.add_argument("--frame-format", choices=("jpeg", "png"), default=FramesConfig.image_format,
+                       help=f"how frames are stored (default {FramesConfig.image_format}, quality {FramesConfig.jpeg_quality})")
     label.add_argument("--mapper", choices=("incremental", "global"), default="incremental")
     label.add_argument("--camera-model", choices=CAMERA_MODEL_CHOICES, default="auto")
     label.add_argument(
@@ -54,6 +57,7 @@ def register(subparsers) -> None:
     add_store_argument(export)
     export.add_argument("--out", required=True, help="output folder")
     export.add_argument("--label-version", default=None, help="label version (default: latest complete)")
+    export.add_argument("--skip-damaged", action="store_true", help="leave out masks in damaged shards (listed in OUT/damaged.txt)")
     export.set_defaults(func=run_export)
 
 
@@ -62,14 +66,15 @@ def config_from_args(args: argparse.Namespace) -> LabelConfig:
     config = LabelConfig()
     if args.fps <= 0 or args.source_fps <= 0:
         raise GhostError("--fps and --source-fps must be positive")
-    if args.chunk_frames < 2 * config.horizon_frames:
-        raise GhostError(f"--chunk-frames must be at least {2 * config.horizon_frames}")
+    if args.chunk_frames < config.horizon_frames:  # shorter units would map more overlap than they label
+        raise GhostError(f"--chunk-frames must be at least {config.horizon_frames} (the mask horizon)")
     frames = replace(
         config.frames,
         fps=args.fps,
         source_fps=args.source_fps,
         size=parse_size(args.size),
         chunk_frames=args.chunk_frames,
+        image_format=getattr(args, "frame_format", config.frames.image_format),
         chunk_overlap=max(config.frames.chunk_overlap, int(round(config.masks.horizon_seconds * args.fps))),
     )
     intrinsics = None
@@ -94,7 +99,7 @@ def config_from_args(args: argparse.Namespace) -> LabelConfig:
 
 
 class _StageBars:
-    """One tqdm bar per stage; a new stage name closes the previous bar."""
+    """One tqdm bar per stage ("frames", "chunk 0 sfm match", ...); a new stage closes the last bar."""
 
     def __init__(self, label: str) -> None:
         self.label = label
@@ -104,14 +109,15 @@ class _StageBars:
     def __call__(self, stage: str, done: int, total: int) -> None:
         from tqdm import tqdm
 
-        key = stage.split(":")[0]
-        if key != self.stage:
+        if stage != self.stage:
             self.close()
-            self.stage = key
-            self.bar = tqdm(total=total or None, desc=f"{self.label} {key}", unit="frame" if key == "frames" else "stage", leave=False)
+            self.stage = stage
+            unit = "pair" if stage.endswith("match") else "frame" if total > 1 else "stage"
+            self.bar = tqdm(total=total or None, desc=f"{self.label} {stage}", unit=unit, leave=False)
         if self.bar.total != total and total:
             self.bar.total = total
-        self.bar.set_postfix_str(stage.split(":", 1)[1].strip() if ":" in stage else "", refresh=False)
+        if done == self.bar.n:
+            self.bar.refresh()  # a heartbeat with no new count still shows the elapsed time
         self.bar.update(done - self.bar.n)
 
     def close(self) -> None:
@@ -155,6 +161,6 @@ def run_export(args: argparse.Namespace) -> int:
     from storage import open_store
 
     store = open_store(args.store)
-    written = store.export(args.out, version=args.label_version)
+    written = store.export(args.out, version=args.label_version, skip_damaged=args.skip_damaged)
     print(f"exported {len(written)} files to {args.out}")
     return 0

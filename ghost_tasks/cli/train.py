@@ -34,6 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=defaults.batch_size, help="(default %(default)s)")
     p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: min(16, cpus-1) on CUDA, 0 on CPU)")
     p.add_argument("--max-steps", type=int, default=None, help="cap train and val batches per epoch (smoke runs)")
+    p.add_argument("--skip-damaged", action="store_true", help="train around samples in damaged shards (each logged)")
     p.set_defaults(func=run_train)
 
     p = subparsers.add_parser(
@@ -68,6 +69,7 @@ def run_train(args: argparse.Namespace) -> int:
         init=args.init,
         resume=args.resume,
         max_steps=args.max_steps,
+        skip_damaged=args.skip_damaged,
     )
     result = train(config, progress=True)
     metrics = result.metrics

@@ -29,6 +29,7 @@ class TrainConfig:
     photometric: float = 0.2  # not in the paper (issue 5 allows it): brightness/contrast/saturation +-20%; 0 = off; never flips (driving side)
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
     seed: int = 0  # shuffling and jitter
+    skip_damaged: bool = False  # not in the paper: a damaged shard stops training with its name unless set
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dicts, lists and scalars only, so `torch.load(weights_only=True)` reads it back."""

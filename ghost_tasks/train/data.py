@@ -163,7 +163,8 @@ class TrainingData:
     label_version: str
 
 
-def open_training_data(store: Any, label_version: str | None, size: tuple[int, int], val_fraction: float) -> TrainingData:
+def open_training_data(store: Any, label_version: str | None, size: tuple[int, int], val_fraction: float,
+                       skip_damaged: bool = False) -> TrainingData:
     """Pin a label version (default: the store's latest complete one) and split its 'ok' frames by video.
 
     `store` is what `storage.open_store` returns (or anything with the same reader methods).
@@ -183,7 +184,8 @@ def open_training_data(store: Any, label_version: str | None, size: tuple[int, i
     )
 
     def samples(ids: tuple[str, ...]) -> ResizedSamples:
-        return ResizedSamples(store.torch_dataset(version=version, videos=list(ids), statuses=("ok",)), size)
+        return ResizedSamples(store.torch_dataset(version=version, videos=list(ids), statuses=("ok",),
+                                                  skip_damaged=skip_damaged), size)
 
     train = samples(split.train)
     return TrainingData(

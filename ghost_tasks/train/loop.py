@@ -46,7 +46,7 @@ def train(config: TrainConfig, progress: bool = False) -> TrainResult:
     run_dir.mkdir(parents=True, exist_ok=True)
     # A resumed run keeps the label version it started on, not one labeled since.
     version = config.label_version or (resumed or {}).get("label_version")
-    data = open_training_data(_open_store(config.store), version, config.size, config.val_fraction)
+    data = open_training_data(_open_store(config.store), version, config.size, config.val_fraction, config.skip_damaged)
 
     cuda = device.type == "cuda"
     if cuda:

@@ -55,7 +55,7 @@ def write_synthetic_store(uri: str, videos: dict[str, int], size: tuple[int, int
         frames, labels = [], []
         for i in range(count):
             image, mask = road_sample(i, seed, size)
-            frames.append({"frame_index": i, "timestamp_s": i / 10, "image_png": png(image[..., ::-1])})
+            frames.append({"frame_index": i, "timestamp_s": i / 10, "image": png(image[..., ::-1])})
             labels.append(
                 {"frame_index": i, "timestamp_s": i / 10, "status": "ok", "reason": "", "camera_height": 1.5, "model_id": 0, "mask_png": png(mask)}
             )

@@ -31,11 +31,11 @@ LABELING = LabelSettings(size="native", camera_model="SIMPLE_RADIAL")
 THREADS = Execution(runner="threads", max_workers=2)
 
 
-def render_clip(out: Path, seed: int, turn: str) -> Path:
+def render_clip(out: Path, seed: int, turn: str, frames: int = CLIP_FRAMES) -> Path:
     from ghost_tasks.synth import SynthConfig
     from storage.synthetic import write_synthetic_clip
 
-    config = SynthConfig(frames=CLIP_FRAMES, width=CLIP_SIZE[0], height=CLIP_SIZE[1], seed=seed, turn=turn)
+    config = SynthConfig(frames=frames, width=CLIP_SIZE[0], height=CLIP_SIZE[1], seed=seed, turn=turn)
     return write_synthetic_clip(out, config, progress=False) / "video.mp4"
 
 
@@ -88,8 +88,9 @@ def labeled_store(inbox, tmp_path_factory) -> dict:
 @pytest.fixture(scope="session")
 def dask_address():
     """A real local Dask cluster: two worker processes, one thread each."""
-    distributed = pytest.importorskip("distributed")
-    pytest.importorskip("prefect_dask")
+    import distributed  # test dependencies ([test] extra): a missing one fails, never skips
+    import prefect_dask  # noqa: F401
+
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         yield cluster.scheduler_address

@@ -41,7 +41,7 @@ class CountingLabeler:
 
     def __call__(self, frame_paths, chunk, num_video_frames, work_dir, config, progress=None) -> ChunkLabels:
         self.calls += 1
-        labels = tuple(FrameLabel(index, "unregistered", "stand-in", None, None, None) for index in range(chunk.start, chunk.own_stop))
+        labels = tuple(FrameLabel(index, "unregistered", "stand-in", None, None, None) for index in range(chunk.own_start, chunk.own_stop))
         sfm = SfmResult((), "SIMPLE_RADIAL", (), ("stand-in labeler",))
         return ChunkLabels(chunk, labels, sfm, {}, np.arange(chunk.start, chunk.stop), {})
 

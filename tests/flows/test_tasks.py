@@ -62,7 +62,7 @@ def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
         return ChunkOutcome(video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1)
 
     monkeypatch.setattr(tasks.pipeline, "label_video_chunk", fake_label)
-    chunk = Chunk(chunk_index=0, start=0, own_stop=30, stop=30)
+    chunk = Chunk(chunk_index=0, start=0, own_start=0, own_stop=30, stop=30)
     config = LabelSettings().to_config()
 
     @flow
@@ -74,7 +74,7 @@ def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
 
 
 def test_missing_ray_is_one_clear_error(monkeypatch):
-    pytest.importorskip("prefect_dask")
+    import prefect_dask  # noqa: F401 (a test dependency: missing, the test fails)
     import sys
 
     monkeypatch.setitem(sys.modules, "prefect_ray", None)  # `import prefect_ray` now raises ImportError

@@ -76,14 +76,41 @@ def test_truncated_video_is_reported(tmp_path):
         list(read_frames(cut, FramesConfig(size=None)))
 
 
-def test_chunks_overlap_by_the_horizon():
-    chunks = plan_chunks(25_000, FramesConfig())
-    assert [(c.start, c.own_stop, c.stop) for c in chunks] == [
-        (0, 12_000, 12_050),
-        (12_000, 24_000, 24_050),
-        (24_000, 25_000, 25_000),
+def test_units_partition_the_frames_with_warm_up_before_and_horizon_after():
+    config = FramesConfig(chunk_frames=12_000, chunk_overlap=50, chunk_warmup=10)
+    chunks = plan_chunks(25_000, config)
+    assert [(c.start, c.own_start, c.own_stop, c.stop) for c in chunks] == [
+        (0, 0, 12_000, 12_050),
+        (11_990, 12_000, 24_000, 24_050),
+        (23_990, 24_000, 25_000, 25_000),
     ]
-    owned = sum(c.own_stop - c.start for c in chunks)
-    assert owned == 25_000
-    tail = plan_chunks(12_010, FramesConfig())
-    assert [(c.start, c.own_stop, c.stop) for c in tail] == [(0, 12_010, 12_010)]
+    owned = [frame for c in chunks for frame in range(c.own_start, c.own_stop)]
+    assert owned == list(range(25_000))  # every frame owned exactly once
+    tail = plan_chunks(12_010, config)
+    assert [(c.start, c.own_start, c.own_stop, c.stop) for c in tail] == [(0, 0, 12_010, 12_010)]
+
+
+def test_frames_are_stored_as_jpeg_by_default_png_on_request(tmp_path):
+    from ghost_tasks.pipeline import ingest_video
+    from storage import open_store
+
+    clip = tmp_path / "clip"
+    clip.mkdir()
+    rng = np.random.default_rng(0)
+    for index in range(25):
+        cv2.imwrite(str(clip / f"{index:06d}.png"), cv2.GaussianBlur(rng.integers(0, 256, (90, 160, 3), dtype=np.uint8), (0, 0), 3))
+    sizes, ids = {}, {}
+    for image_format in ("jpeg", "png"):
+        store = open_store(str(tmp_path / "store"))
+        result = ingest_video(str(clip), store.uri, FramesConfig(size=None, image_format=image_format))
+        data = store.read_frame(result.video_id, 3)
+        decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        original = cv2.imread(str(clip / "000003.png"))
+        assert data[:3] == (b"\xff\xd8\xff" if image_format == "jpeg" else b"\x89PN")
+        assert np.abs(decoded.astype(int) - original).mean() < (2.0 if image_format == "jpeg" else 1e-9)
+        paths = store.materialize_frames(result.video_id, 0, 5, tmp_path / image_format)
+        assert [Path(path).suffix for path in paths] == [".jpg" if image_format == "jpeg" else ".png"] * 5
+        sizes[image_format] = sum(len(store.read_frame(result.video_id, i)) for i in range(25))
+        ids[image_format] = result.video_id
+    assert sizes["jpeg"] < 0.5 * sizes["png"]
+    assert ids["jpeg"] != ids["png"]  # other stored bytes: another video id, never mixed frames

@@ -23,8 +23,15 @@ def test_forward_motion_excerpt_reconstructs(tmp_path):
     assert FORWARD.is_dir(), f"real KITTI excerpt missing: {FORWARD}"
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2)
-    result = reconstruct(FORWARD / "image_l", names, tmp_path, config)
+    events = []
+    result = reconstruct(FORWARD / "image_l", names, tmp_path, config, lambda *event: events.append(event))
     assert result.models, result.notes
+    # Each COLMAP stage reports its start and its final count (the watcher's heartbeat in between).
+    finals = {stage: (done, total) for stage, done, total in events}
+    assert finals["extract"] == (len(names), len(names))
+    assert finals["match"][0] == finals["match"][1] > 0
+    assert finals["map"][0] >= 0.9 * len(names) and finals["map"][1] == len(names)
+    assert [stage for stage, done, _ in events if done == 0][:2] == ["extract", "match"]
     model = result.models[0]
     assert model.num_frames >= 0.9 * len(names)
     assert any("relaxed init" in note for note in result.notes), result.notes
@@ -45,3 +52,35 @@ def test_bad_settings_are_user_errors(tmp_path):
         reconstruct(tmp_path, ["000000.png"] * 30, tmp_path, SfmConfig(intrinsics=(1.0, 1.0, 1.0, 1.0)))
     with pytest.raises(SfmFailure, match="too few frames"):
         reconstruct(tmp_path, ["000000.png"] * 3, tmp_path, SfmConfig())
+
+
+def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
+    import threading
+
+    from ghost_tasks import sfm
+
+    monkeypatch.setattr(sfm, "PROGRESS_INTERVAL_S", 0.02)
+    events, count, finished = [], [0], threading.Event()
+
+    def silent_call():  # stands in for a COLMAP call that says nothing until it returns
+        for _ in range(10):
+            count[0] += 1
+            finished.wait(0.02)
+
+    with sfm._Watcher(lambda *event: events.append(event), "extract", 10, lambda: count[0]):
+        silent_call()
+    heartbeats = [done for stage, done, total in events[1:-1]]
+    assert events[0] == ("extract", 0, 10) and events[-1] == ("extract", 10, 10)
+    assert len(heartbeats) >= 3 and heartbeats == sorted(heartbeats)  # reported during the call, never backwards
+
+
+def test_the_watcher_survives_a_locked_or_missing_database(tmp_path, monkeypatch):
+    from ghost_tasks import sfm
+
+    monkeypatch.setattr(sfm, "PROGRESS_INTERVAL_S", 0.01)
+    events = []
+    with sfm._Watcher(lambda *event: events.append(event), "match", 5, sfm._count_rows(tmp_path / "none.db", "matches")):
+        import time
+
+        time.sleep(0.05)
+    assert events[0] == ("match", 0, 5) and events[-1] == ("match", 5, 5)

@@ -16,8 +16,9 @@ S3_ENV = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing", "A
 @pytest.fixture(scope="session")
 def s3_endpoint() -> str:
     """A moto S3 server in this process; the s3fs client talks HTTP to it like to AWS."""
-    pytest.importorskip("s3fs")
-    server_module = pytest.importorskip("moto.server")
+    import moto.server as server_module  # test dependencies: a missing one fails, never skips
+    import s3fs  # noqa: F401
+
     import boto3
 
     server = server_module.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)

@@ -59,7 +59,7 @@ def png(array: np.ndarray) -> bytes:
 
 
 def frame_rows(video: SyntheticVideo, chunk: int) -> list[dict]:
-    return [{"frame_index": i, "timestamp_s": i / 10, "image_png": png(video.image(i))} for i in video.frame_indices(chunk)]
+    return [{"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))} for i in video.frame_indices(chunk)]
 
 
 def label_rows(video: SyntheticVideo, chunk: int) -> list[dict]:

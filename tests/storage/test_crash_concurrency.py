@@ -34,10 +34,9 @@ def assert_all_or_nothing(store, videos: list[SyntheticVideo]) -> None:
             assert store.frames(video.video_id)["frame_index"].to_pylist() == list(range(video.num_frames))
         if store.has_labels(video.video_id, VERSION):
             assert store.has_frames(video.video_id), "labels are committed after their frames"
-            labels = store.labels(VERSION) if store.latest_version() else None
-            if labels is not None:
-                rows = [row for row in labels.to_pylist() if row["video_id"] == video.video_id]
-                assert [row["frame_index"] for row in rows] == list(range(video.num_frames))
+            # Per video, so a version that is not complete yet (the mid-crash state) is checked too.
+            rows = store.label_rows(video.video_id, VERSION)
+            assert rows["frame_index"].to_pylist() == list(range(video.num_frames))
 
 
 def crash_trials(make_uri, trials: int, seed: int, env: dict | None = None) -> None:
@@ -55,7 +54,8 @@ def crash_trials(make_uri, trials: int, seed: int, env: dict | None = None) -> N
         time.sleep(rng.uniform(0, duration))
         writer.send_signal(signal.SIGKILL)
         writer.wait()
-        interrupted += writer.returncode == -signal.SIGKILL
+        # Mid-write only if the kill landed before the writer said "done" (not merely before exit).
+        interrupted += writer.returncode == -signal.SIGKILL and "done" not in writer.stdout.read()
         store = storage.open_store(uri)
         assert_all_or_nothing(store, videos)
 
@@ -78,9 +78,13 @@ def test_sigkill_mid_write_local_many(tmp_path):
     crash_trials(lambda name: str(tmp_path / name), trials=60, seed=2)
 
 
-@pytest.mark.slow
 def test_sigkill_mid_write_s3(s3_env, s3_uri):
-    crash_trials(lambda name: f"{s3_uri}/{name}", trials=15, seed=3, env=s3_env)
+    crash_trials(lambda name: f"{s3_uri}/{name}", trials=4, seed=3, env=s3_env)
+
+
+@pytest.mark.slow
+def test_sigkill_mid_write_s3_many(s3_env, s3_uri):
+    crash_trials(lambda name: f"{s3_uri}/{name}", trials=30, seed=4, env=s3_env)
 
 
 @pytest.mark.parametrize("backend", ["local", "s3"])

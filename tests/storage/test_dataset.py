@@ -6,12 +6,11 @@ import pickle
 
 import numpy as np
 import pytest
+import torch
 
 import storage
 from ghost_tasks.errors import InputError
 from tests.storage.synthetic import VERSION, SyntheticVideo, write_video
-
-torch = pytest.importorskip("torch")
 
 
 @pytest.fixture

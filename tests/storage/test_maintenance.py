@@ -91,7 +91,7 @@ def test_info_yield_counts_only_frames_with_a_future(tmp_path):
     store = storage.open_store(tmp_path / "store")
     video_id = "clip-0123456789abcdef"
     video = SyntheticVideo("y")
-    rows = [{"frame_index": i, "timestamp_s": i / 10, "image_png": png(video.image(i))} for i in range(5)]
+    rows = [{"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))} for i in range(5)]
     store.commit_frames(video_id, {"num_frames": 5}, [store.write_frame_chunk(video_id, 0, rows)])
     statuses = ["ok", "ok", "null", "no_future", "no_future"]
     labels = [

@@ -120,8 +120,8 @@ def test_same_version_with_other_config_is_refused(local_store):
 def test_bad_inputs_raise_input_error(local_store):
     video = SyntheticVideo("e")
     rows = frame_rows(video, 0)
-    with pytest.raises(InputError, match="not PNG"):
-        local_store.write_frame_chunk(video.video_id, 0, [{**rows[0], "image_png": b"jpeg?"}])
+    with pytest.raises(InputError, match="not JPEG or PNG"):
+        local_store.write_frame_chunk(video.video_id, 0, [{**rows[0], "image": b"jpeg?"}])
     with pytest.raises(InputError, match="given twice"):
         local_store.write_frame_chunk(video.video_id, 0, rows + rows[:1])
     first = local_store.write_frame_chunk(video.video_id, 0, rows)

@@ -51,3 +51,67 @@ def test_s3_gc_and_labels(s3_endpoint):
     assert store.verify() == []
     manifest = json.loads(store.backend.get(f"manifests/labels/{VERSION}/{video.video_id}.json"))
     assert [shard["chunk_index"] for shard in manifest["shards"]] == [0, 1, 2]
+
+
+def _commit_after_barrier(uri: str, options: dict, writer: int, barrier, results) -> None:
+    """One of two racing writers: stage its own chunks, wait for the other, commit at once."""
+    import logging
+
+    messages: list[str] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            messages.append(record.getMessage())
+
+    logging.getLogger("storage").addHandler(Collect())
+    logging.getLogger("storage").setLevel(logging.INFO)
+    store = storage.open_store(uri, options)
+    video = SyntheticVideo("barrier", chunks=2)
+    frames = [store.write_frame_chunk(video.video_id, c, frame_rows(video, c)) for c in range(2)]
+    labels = [store.write_label_chunk(video.video_id, VERSION, c, [{**row, "extra": {"writer": writer}} for row in label_rows(video, c)])
+              for c in range(2)]
+    barrier.wait(timeout=60)
+    store.commit_frames(video.video_id, {"writer": writer}, frames)
+    store.commit_labels(video.video_id, VERSION, {"writer": "any"}, {"writer": writer}, labels)
+    results.put((writer, [message for message in messages if "already committed" in message]))
+
+
+def test_two_processes_racing_one_commit_exactly_one_wins(s3_endpoint):
+    """A true race: two processes released by a barrier create the same manifests at once."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    uri, options = f"s3://{BUCKET}/barrier/store", s3_options(s3_endpoint)
+    barrier, results = context.Barrier(2), context.Queue()
+    writers = [context.Process(target=_commit_after_barrier, args=(uri, options, writer, barrier, results)) for writer in (1, 2)]
+    for process in writers:
+        process.start()
+    reports = dict(results.get(timeout=120) for _ in writers)
+    for process in writers:
+        process.join(timeout=60)
+        assert process.exitcode == 0
+    reader = storage.open_store(uri, options)
+    video = SyntheticVideo("barrier", chunks=2)
+    winner = reader.label_summary(video.video_id, VERSION)["writer"]
+    loser = 3 - winner
+    assert reports[winner] == [] and len(reports[loser]) == 2  # the loser logged both lost creates
+    rows = reader.label_rows(video.video_id, VERSION)
+    assert rows["frame_index"].to_pylist() == list(range(video.num_frames))
+    assert {json.loads(extra)["writer"] for extra in rows["extra"].to_pylist()} == {winner}  # whole, never mixed
+    assert reader.verify() == []
+
+
+def test_injected_s3_faults_are_retried_and_nothing_is_lost(s3_endpoint):
+    """Throttling, 500s and dropped connections on every 4th request: the writes complete."""
+    from tests.storage.faults import FaultyProxy
+
+    videos = [SyntheticVideo(f"flaky-{index}") for index in range(2)]
+    with FaultyProxy(s3_endpoint, every=4) as proxy:
+        store = storage.open_store(f"s3://{BUCKET}/flaky/store", s3_options(proxy.endpoint))
+        for video in videos:
+            write_video(store, video)
+        assert store.verify() == []
+    assert all(count > 0 for count in proxy.injected.values()), proxy.injected
+    reader = storage.open_store(f"s3://{BUCKET}/flaky/store", s3_options(s3_endpoint))
+    assert reader.verify() == []
+    assert reader.labels(VERSION)["frame_index"].to_pylist() == [i for video in videos for i in range(video.num_frames)]

@@ -1,0 +1,107 @@
+"""Several SfM work units per video, and several models per unit, end to end through `ghost label`."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ghost_tasks.cli import main
+from ghost_tasks.config import FramesConfig
+from ghost_tasks.frames import plan_chunks
+from ghost_tasks.geometry import mask_iou
+from storage import open_store
+
+UNIT_FRAMES = 60  # three units on a 170-frame clip
+
+
+def render(out: Path, frames: int, seed: int, turn: str) -> Path:
+    from ghost_tasks.synth import SynthConfig
+    from storage.synthetic import write_synthetic_clip
+
+    return write_synthetic_clip(out, SynthConfig(frames=frames, width=320, height=180, seed=seed, turn=turn), progress=False)
+
+
+def label(inputs: list[str], store: Path, *flags: str) -> None:
+    assert main(["label", *inputs, "--store", str(store), "--size", "native", "--threads", "2", *flags]) == 0
+
+
+@pytest.fixture(scope="module")
+def units_store(tmp_path_factory) -> tuple[Path, Path]:
+    clip = render(tmp_path_factory.mktemp("clip") / "drive", 170, seed=5, turn="s")
+    store = tmp_path_factory.mktemp("store") / "store"
+    label([str(clip / "video.mp4")], store, "--chunk-frames", str(UNIT_FRAMES))
+    return clip, store
+
+
+def test_every_frame_is_labeled_once_across_units(units_store):
+    clip, store_dir = units_store
+    store = open_store(str(store_dir))
+    assert store.verify() == []
+    [video_id] = store.videos()
+    version = store.latest_version()
+    rows = store.label_rows(video_id, version)
+    assert rows["frame_index"].to_pylist() == list(range(170))
+    manifest_chunks = {entry["chunk_index"] for entry in store._labels_manifest(video_id, version)["shards"]}
+    assert manifest_chunks == {0, 1, 2}
+    assert len(store.label_summary(video_id, version)["camera_heights"]) >= 3  # a height per unit's model
+
+
+def test_boundary_frames_keep_their_masks_and_accuracy(units_store):
+    clip, store_dir = units_store
+    store = open_store(str(store_dir))
+    [video_id] = store.videos()
+    version = store.latest_version()
+    starts = [chunk.own_start for chunk in plan_chunks(170, FramesConfig(chunk_frames=UNIT_FRAMES))][1:]
+    labels = store.labels(version)
+    statuses = dict(zip(labels["frame_index"].to_pylist(), labels["status"].to_pylist()))
+    boundary, interior = [], []
+    for frame, status in statuses.items():
+        truth_path = clip / "masks" / f"{frame:06d}.png"
+        if not truth_path.exists():
+            continue
+        near = any(abs(frame - start) <= 3 for start in starts)
+        if near:
+            assert status == "ok", (frame, status)
+        if status != "ok":
+            continue
+        mask = cv2.imdecode(np.frombuffer(store.read_mask(video_id, version, frame), np.uint8), cv2.IMREAD_GRAYSCALE)
+        (boundary if near else interior).append(mask_iou(mask, cv2.imread(str(truth_path), cv2.IMREAD_GRAYSCALE)))
+    assert len(boundary) >= 8 and len(interior) >= 40
+    assert np.mean(interior) > 0.85
+    assert np.mean(boundary) >= np.mean(interior) - 0.02
+
+
+def test_a_cut_in_the_middle_gives_two_models_both_labeled(tmp_path):
+    first = render(tmp_path / "first", 70, seed=1, turn="left")
+    second = render(tmp_path / "second", 70, seed=8, turn="right")
+    folder = tmp_path / "cut"
+    folder.mkdir()
+    index = 0
+    for clip in (first, second):  # an abrupt cut: nothing matches across it
+        capture = cv2.VideoCapture(str(clip / "video.mp4"))
+        while (frame := capture.read())[0]:
+            cv2.imwrite(str(folder / f"{index:06d}.png"), frame[1])
+            index += 1
+    store_dir = tmp_path / "store"
+    label([str(folder)], store_dir)
+    store = open_store(str(store_dir))
+    assert store.verify() == []
+    [video_id] = store.videos()
+    version = store.latest_version()
+    rows = store.labels(version)
+    ok_models = {model for model, status in zip(rows["model_id"].to_pylist(), rows["status"].to_pylist()) if status == "ok"}
+    assert len(ok_models) == 2  # frames of both halves labeled, each from its own model
+    halves = {frame < 70 for frame, status in zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist()) if status == "ok"}
+    assert halves == {True, False}
+    heights = store.label_summary(video_id, version)["camera_heights"]
+    assert len([value for value in heights.values() if value]) == 2
+    out = tmp_path / "export"
+    assert main(["export", "--store", str(store_dir), "--out", str(out)]) == 0
+    assert len(list((out / video_id / "models").iterdir())) == 2
+    with open(out / video_id / "frames.csv") as handle:
+        exported = list(csv.DictReader(handle))
+    assert len(exported) == 140 and {row["model_id"] for row in exported if row["status"] == "ok"} == {str(m) for m in ok_models}

@@ -1,0 +1,75 @@
+"""A disk that fills up mid-write (issue 11): one clear error, nothing half-written, a re-run completes.
+
+The small disks are real tmpfs mounts with a size limit (the suite runs as root, as CI does);
+a failing mount fails the test with its reason rather than skipping it.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import storage
+from ghost_tasks.errors import StorageFull
+from storage.names import TEMP_TAG
+from tests.storage.synthetic import VERSION, SyntheticVideo, write_video
+
+# 320x240 random frames: ~230 KB each as PNG, so a 1 MiB disk fills within the first chunk.
+VIDEO = SyntheticVideo("full-disk", chunks=3, frames_per_chunk=5, height=240, width=320)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    mount_point = tmp_path / "disk"
+    mount_point.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount_point)], capture_output=True, text=True)
+    assert done.returncode == 0, f"cannot mount a small tmpfs (the test needs root, as CI has): {done.stderr}"
+    yield mount_point
+    subprocess.run(["umount", "-l", str(mount_point)], check=False)
+
+
+def grow(mount_point: Path, size: str) -> None:
+    subprocess.run(["mount", "-o", f"remount,size={size}", str(mount_point)], check=True)
+
+
+def test_a_full_store_disk_says_where_and_how_much_and_a_rerun_completes(small_disk):
+    store = storage.open_store(str(small_disk / "store"))
+    with pytest.raises(StorageFull, match=rf"no space left on the disk of {small_disk}.*needs [0-9,]+ bytes, [0-9,]+ free"):
+        write_video(store, VIDEO)
+    assert store.verify() == []
+    assert not [entry.path for entry in store.backend.list_files() if TEMP_TAG in entry.path]  # no half-written file
+    assert store.videos() == []  # nothing committed
+
+    grow(small_disk, "64m")
+    write_video(store, VIDEO)
+    assert store.verify() == []
+    assert store.labels(VERSION)["frame_index"].to_pylist() == list(range(VIDEO.num_frames))
+    store.gc(older_than_s=0)
+    assert store.verify() == [] and store.info()["orphan_files"] == 0
+
+
+def test_a_full_scratch_disk_is_refused_before_sfm(small_disk, tmp_path, monkeypatch):
+    import tempfile
+
+    from ghost_tasks import pipeline
+    from ghost_tasks.config import FramesConfig, LabelConfig
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    rng = np.random.default_rng(0)
+    import cv2
+
+    for index in range(30):
+        cv2.imwrite(str(frames / f"{index:06d}.png"), rng.integers(0, 256, (240, 320, 3), dtype=np.uint8))
+    store_uri = str(tmp_path / "store")
+    config = LabelConfig(frames=FramesConfig(size=None))
+    ingest = pipeline.ingest_video(str(frames), store_uri, config.frames)
+    monkeypatch.setattr(tempfile, "tempdir", str(small_disk))
+    calls = []
+    monkeypatch.setattr(pipeline, "label_chunk", lambda *args, **kwargs: calls.append(args))
+    with pytest.raises(StorageFull, match=rf"no space left for scratch in {small_disk}: unit 0 .* needs about [0-9,]+ bytes"):
+        pipeline.label_video_chunk(store_uri, ingest.video_id, ingest.chunks[0], ingest.num_frames, config)
+    assert calls == [] and list(small_disk.iterdir()) == []  # refused before any scratch was written
