@@ -36,6 +36,7 @@ logger = logging.getLogger(__name__)
 Progress = Callable[[str, int, int], None]  # (stage, done, total)
 PROGRESS_INTERVAL_S = 10.0  # issue 10: progress at least every 30 s during SfM
 REFIT_MAX_ITERATIONS = 30  # bundle adjustment of an `auto` candidate on the mapped model
+REFIT_MAX_ERROR_PX = 100.0  # a refit worse than this diverged
 
 
 class SfmFailure(GhostError):
@@ -197,8 +198,8 @@ def _auto_incremental(database: Path, image_dir: Path, work_dir: Path, config: S
             results.append((model_name, _refit(attempt, model_name), work_dir / f"sparse_{model_name}"))
     for model_name, candidate, _ in results:
         how = "mapped" if model_name == first or remap else "refit on its model"
-        notes.append(f"auto {model_name} ({how}): {candidate.registered}/{num_images} frames, "
-                     f"reprojection error {candidate.reprojection_error:.3f} px")
+        error = f"{candidate.reprojection_error:.3f} px" if np.isfinite(candidate.reprojection_error) else "did not converge"
+        notes.append(f"auto {model_name} ({how}): {candidate.registered}/{num_images} frames, reprojection error {error}")
         logger.info(notes[-1])
     model_name, chosen, out_dir = _pick(results)
     notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
@@ -245,7 +246,9 @@ def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
         pycolmap.bundle_adjustment(refit, options)
         reconstructions[key] = refit
     errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
-    return _Attempt(reconstructions, attempt.registered, float(np.mean(errors)) if errors else float("inf"), ())
+    error = float(np.mean(errors)) if errors else float("inf")
+    # A refit that diverged (seen once: 1e152 px on a straight road) is simply not this lens.
+    return _Attempt(reconstructions, attempt.registered, error if error < REFIT_MAX_ERROR_PX else float("inf"), ())
 
 
 def _validate(config: SfmConfig) -> None:
