@@ -1,6 +1,6 @@
 """Suite-wide rule (issue 11): a skipped test fails the run unless its reason is allowed here.
 
-Test dependencies are imported, never `importorskip`-ed, so a broken install fails with the
+Test dependencies are plain imports (never skipped when missing), so a broken install fails with the
 missing module's name; this hook catches any other skip that would hide a requirement.
 """
 
