@@ -6,6 +6,8 @@ transient I/O only; a GhostError (bad input or setting) fails once with its reas
 
 from __future__ import annotations
 
+import time
+
 from prefect import get_run_logger, task
 from prefect.artifacts import create_progress_artifact, update_progress_artifact
 from prefect.cache_policies import NO_CACHE
@@ -62,8 +64,6 @@ class ProgressArtifact:
         self.sent = (None, -step, 0.0)  # stage, percent, monotonic time
 
     def __call__(self, stage: str, done: int, total: int) -> None:
-        import time
-
         percent = 100.0 * done / total if total else 0.0
         now = time.monotonic()
         last_stage, last_percent, last_time = self.sent

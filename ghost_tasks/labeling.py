@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +19,7 @@ from ghost_tasks.frames import Chunk
 from ghost_tasks.keyframes import select_keyframes
 from ghost_tasks.masks import FutureTrack, ends_below_view, future_track, render_trajectory_mask
 from ghost_tasks.qc import classify_before_mask, classify_mask
-from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct
+from ghost_tasks.sfm import Progress, SfmFailure, SfmResult, SparseModel, reconstruct
 
 logger = logging.getLogger(__name__)
 
@@ -51,7 +50,7 @@ def label_chunk(
     num_video_frames: int,
     work_dir: Path,
     config: LabelConfig,
-    progress: Callable[[str, int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> ChunkLabels:
     """Label the owned frames of `chunk`; `frame_paths[i]` is frame `chunk.start + i`.
 

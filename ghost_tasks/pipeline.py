@@ -11,7 +11,6 @@ import logging
 import tempfile
 import time
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -22,10 +21,10 @@ from ghost_tasks.errors import GhostError, InputError, StorageFull
 from ghost_tasks.frames import Chunk, plan_chunks, read_frames
 from ghost_tasks.labeling import label_chunk
 from ghost_tasks.qc import STATUSES, summarize
+from ghost_tasks.sfm import Progress
 
 logger = logging.getLogger(__name__)
 
-Progress = Callable[[str, int, int], None]  # (stage, done, total)
 
 # Frames per frame shard: bounds the writer's memory (~0.7 GB at 720p) independently of the
 # SfM chunk length; frame shards are only a storage unit.

@@ -74,7 +74,7 @@ def config_from_args(args: argparse.Namespace) -> LabelConfig:
         source_fps=args.source_fps,
         size=parse_size(args.size),
         chunk_frames=args.chunk_frames,
-        image_format=getattr(args, "frame_format", config.frames.image_format),
+        image_format=args.frame_format,
         chunk_overlap=max(config.frames.chunk_overlap, int(round(config.masks.horizon_seconds * args.fps))),
     )
     intrinsics = None
