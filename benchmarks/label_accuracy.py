@@ -12,6 +12,7 @@ Prints a table and writes benchmarks/results/label_accuracy.json.
 from __future__ import annotations
 
 import argparse
+import ast
 import dataclasses
 import json
 import logging
@@ -164,10 +165,15 @@ def main() -> None:
     parser.add_argument("--mapper", default="incremental")
     parser.add_argument("--synth-size", default="640x360")
     parser.add_argument("--clips", default=",".join(SYNTH_CLIPS), help="synthetic clips to run")
+    parser.add_argument("--sfm", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override one SfmConfig field (Python literal), e.g. relaxed_init_first=False")
     parser.add_argument("--json", type=Path, default=RESULTS / "label_accuracy.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     overrides = {"camera_model": args.camera_model, "mapper": args.mapper}
+    for item in args.sfm:
+        name, _, value = item.partition("=")
+        overrides[name] = ast.literal_eval(value)
     results: dict = {"settings": vars(args) | {"json": str(args.json)}}
     if args.only in (None, "synthetic"):
         results["synthetic"] = bench_synthetic(overrides, args.synth_size, args.clips.split(","))

@@ -89,6 +89,11 @@ class SfmConfig:
     relaxed_init_min_tri_angle: float = 4.0
     relaxed_init_max_forward_motion: float = 0.999
     relaxed_init_min_num_inliers: int = 50
+    # Video starts with forward motion more often than not, so the relaxed initial pair is
+    # tried first and COLMAP's defaults only when it registers under half the frames: a
+    # failed default first attempt mapped every straight unit twice (issue 10, measured in
+    # docs/labeling.md, "Speed and scale").
+    relaxed_init_first: bool = True
     # COLMAP runs a global bundle adjustment each time the model grows by 10 % (ratio 1.1);
     # on video the local BA already holds the new frames: 1.4 mapped the same 150 frames in
     # 20.8 vs 29.1 s with the same focal (320.9 vs 321.0 px, truth 320; docs/labeling.md).

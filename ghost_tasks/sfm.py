@@ -8,8 +8,8 @@ camera per video, incremental mapper) plus what real footage needed, each measur
   prior needed), refits the other candidates by bundle adjustment on that model and keeps the
   lowest reprojection error; only when SIMPLE_RADIAL registers few frames are the others
   mapped from scratch (then most frames, then lowest error).
-- Pure forward motion defeats COLMAP's initial-pair test; the mapper retries with relaxed
-  initialisation when the default leaves most frames unregistered.
+- Pure forward motion defeats COLMAP's initial-pair test, so the mapper starts from a relaxed
+  initial pair and retries with COLMAP's defaults when that leaves most frames unregistered.
 - COLMAP's extraction and matching calls report nothing until they return, so a watcher thread
   counts the feature database's rows (and the mapper's registrations) and reports progress.
 pycolmap is imported inside functions: imported before prefect it aborts the process at exit.
@@ -330,23 +330,26 @@ def _match_and_map(database: Path, image_dir: Path, out_dir: Path, config: SfmCo
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
     num_images = _num_images(database)
-    attempt = _map(database, image_dir, out_dir, config, relaxed=False, fixed=fixed, progress=progress)
+    relaxed_first = config.mapper == "incremental" and config.relaxed_init_first
+    attempt = _map(database, image_dir, out_dir, config, relaxed=relaxed_first, fixed=fixed, progress=progress)
     if config.mapper == "incremental" and attempt.registered < 0.5 * num_images:
-        relaxed_dir = out_dir.with_name(out_dir.name + "_relaxed")
-        if relaxed_dir.exists():
-            shutil.rmtree(relaxed_dir)
-        relaxed_dir.mkdir(parents=True)
-        retry = _map(database, image_dir, relaxed_dir, config, relaxed=True, fixed=fixed, progress=progress)
+        retry_dir = out_dir.with_name(out_dir.name + "_retry")
+        if retry_dir.exists():
+            shutil.rmtree(retry_dir)
+        retry_dir.mkdir(parents=True)
+        retry = _map(database, image_dir, retry_dir, config, relaxed=not relaxed_first, fixed=fixed,
+                     progress=progress)
+        first, second = ("relaxed", "default") if relaxed_first else ("default", "relaxed")
         note = (
-            f"default init registered {attempt.registered}/{num_images} frames (forward motion "
-            f"defeats the initial pair); relaxed init registered {retry.registered}"
+            f"{first} init registered {attempt.registered}/{num_images} frames; "
+            f"{second} init registered {retry.registered}"
         )
         logger.info(note)
         if retry.registered > attempt.registered:
             shutil.rmtree(out_dir)
-            relaxed_dir.rename(out_dir)
+            retry_dir.rename(out_dir)
             return replace(retry, notes=retry.notes + (note,))
-        shutil.rmtree(relaxed_dir)
+        shutil.rmtree(retry_dir)
         return replace(attempt, notes=attempt.notes + (note,))
     return attempt
 

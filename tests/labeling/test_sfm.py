@@ -18,11 +18,12 @@ def kitti_centers(path: Path) -> np.ndarray:
     return rows[:, :, 3]
 
 
-def test_forward_motion_excerpt_reconstructs(tmp_path):
+@pytest.mark.parametrize("relaxed_first", [True, False], ids=["relaxed-first", "default-then-relaxed"])
+def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first):
     # CI lays ../shared beside the clone; a missing excerpt is a broken set-up, not a skip.
     assert FORWARD.is_dir(), f"real KITTI excerpt missing: {FORWARD}"
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
-    config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2)
+    config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2, relaxed_init_first=relaxed_first)
     events = []
     result = reconstruct(FORWARD / "image_l", names, tmp_path, config, lambda *event: events.append(event))
     assert result.models, result.notes
@@ -34,7 +35,12 @@ def test_forward_motion_excerpt_reconstructs(tmp_path):
     assert [stage for stage, done, _ in events if done == 0][:2] == ["extract", "match"]
     model = result.models[0]
     assert model.num_frames >= 0.9 * len(names)
-    assert any("relaxed init" in note for note in result.notes), result.notes
+    # Relaxed first maps once; COLMAP's default init first fails on pure forward motion and retries.
+    retried = [note for note in result.notes if "init registered" in note]
+    if relaxed_first:
+        assert not retried, result.notes
+    else:
+        assert retried and "relaxed init registered" in retried[0], result.notes
     truth = kitti_centers(FORWARD / "poses.txt")[model.frame_indices]
     estimated = geometry.camera_centers(model.rotations, model.translations)
     scale, rotation, translation = geometry.umeyama_similarity(estimated, truth)
