@@ -1,13 +1,5 @@
-"""Errors that are the user's to fix: the CLI prints them in one line, without a traceback."""
+"""The user errors of the steps: storage's classes (the lowest layer defines them once)."""
 
+from storage.errors import GhostError, InputError, StorageFull
 
-class GhostError(Exception):
-    """A bad input or setting, reported to the user as one line."""
-
-
-class InputError(GhostError):
-    """An input (video, folder, store, file) that cannot be used, with the reason."""
-
-
-class StorageFull(GhostError):
-    """A disk (store or scratch) has no room: says where and how many bytes were needed."""
+__all__ = ["GhostError", "InputError", "StorageFull"]

@@ -21,7 +21,7 @@ import time
 from dataclasses import dataclass
 from typing import BinaryIO
 
-from ghost_tasks.errors import StorageFull
+from storage.errors import StorageFull
 from storage.names import TEMP_TAG
 
 logger = logging.getLogger(__name__)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch.utils.data
 
-from ghost_tasks.errors import InputError
+from storage.errors import InputError
 
 if TYPE_CHECKING:
     from storage.store import Store

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ghost_tasks.errors import InputError
+from storage.errors import InputError
 from storage.names import SHARD_DIGEST_CHARS, SHARD_NAME_RE, Layout, is_temp_name
 
 if TYPE_CHECKING:

@@ -10,7 +10,7 @@ import posixpath
 import re
 import unicodedata
 
-from ghost_tasks.errors import InputError
+from storage.errors import InputError
 
 DEFAULT_STORE = "./data/store"
 

@@ -19,7 +19,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ghost_tasks.errors import InputError
+from storage.errors import InputError
 from storage.names import SCHEMA_VERSION, check_model_file, check_model_name
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import fsspec
 
-from ghost_tasks.errors import InputError
+from storage.errors import InputError
 
 # Bytes per read while hashing: large enough to stream at disk speed.
 HASH_BLOCK = 1 << 22

@@ -23,7 +23,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ghost_tasks.errors import InputError
+from storage.errors import InputError
 from storage.backend import FsspecBackend, LocalBackend, raise_if_full
 from storage.names import (
     GC_GRACE_S,

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ghost_tasks.errors import InputError
+from storage.errors import InputError
 from ghost_tasks.synth import SynthConfig, SynthTruth, plan_clip, render_clip, truth_masks
 
 logger = logging.getLogger(__name__)
