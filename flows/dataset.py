@@ -2,12 +2,11 @@
 
 Per video: ingest -> (already labeled at this version? done) -> label-chunk per chunk,
 fanned out with `.map` -> commit. A video that fails is recorded with its reason and the
-run goes on; `python -m flows.dataset --inputs a.mp4 b.mp4 --store ./data/store`.
+run goes on; `ghost flow dataset --inputs a.mp4 b.mp4 --store ./data/store`.
 """
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 from prefect import flow, get_run_logger, unmapped
@@ -99,9 +98,3 @@ def dataset(
     if not sources:
         raise GhostError("no inputs: give video URIs or an inbox that lists some")
     return label_and_report(resolve_store_uri(store), sources, labeling, execution)
-
-
-if __name__ == "__main__":
-    from flows.cli import main
-
-    sys.exit(main(["dataset", *sys.argv[1:]]))

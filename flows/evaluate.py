@@ -5,7 +5,6 @@ The parameter is EvalConfig itself: a predictions folder or a checkpoint, and th
 
 from __future__ import annotations
 
-import sys
 
 from prefect import flow, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
@@ -38,9 +37,3 @@ def evaluate(config: EvalConfig) -> dict:
         )
     return headline | {"json_path": str(result.json_path) if result.json_path else None,
                        "report_path": str(result.report_path) if result.report_path else None}
-
-
-if __name__ == "__main__":
-    from flows.cli import main
-
-    sys.exit(main(["evaluate", *sys.argv[1:]]))

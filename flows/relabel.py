@@ -9,7 +9,6 @@ changed `labeling` setting or a new ghost release; with neither, `all` has nothi
 
 from __future__ import annotations
 
-import sys
 
 from prefect import flow, get_run_logger, task
 from prefect.cache_policies import NO_CACHE
@@ -47,9 +46,3 @@ def relabel(
             "all=True but every video is already at %s: change a labeling setting for a new version", result["label_version"]
         )
     return result
-
-
-if __name__ == "__main__":
-    from flows.cli import main
-
-    sys.exit(main(["relabel", *sys.argv[1:]]))

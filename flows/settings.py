@@ -1,40 +1,42 @@
 """Flow parameters as pydantic models: JSON in the UI and prefect.yaml, a LabelConfig inside.
 
-Prefect parameters must be JSON-able, so flows take these plain settings and build the
-frozen `LabelConfig` themselves, through the same mapping the `ghost label` flags use.
+Prefect parameters must be JSON-able, so flows take plain settings and build the frozen
+`LabelConfig` themselves. `LabelSettings` is generated from ghost_tasks.settings, the one
+declaration `ghost label`'s flags come from too: same names, defaults, choices and help.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, create_model
 
-from ghost_tasks.config import CAMERA_MODEL_CHOICES, FramesConfig, LabelConfig
+from ghost_tasks.config import LabelConfig
+from ghost_tasks.settings import LABEL_SETTINGS, LabelSetting, label_config
 
-CameraModel = Literal[CAMERA_MODEL_CHOICES]  # type: ignore[valid-type]  # the CLI's list, one source
 
-
-class LabelSettings(BaseModel):
-    """What `ghost label` takes as flags; any change here makes a new label version."""
-
-    size: str = Field("1280x720", description="WxH box to fit frames in, or 'native'")
-    fps: float = Field(10.0, description="sampling rate (paper: 10 fps)")
-    source_fps: float = Field(10.0, description="frame rate of image folders")
-    chunk_frames: int = Field(FramesConfig.chunk_frames, description="frames each SfM work unit labels (docs/labeling.md)")
-    frame_format: Literal["jpeg", "png"] = Field(FramesConfig.image_format, description="how frames are stored")
-    mapper: Literal["incremental", "global"] = Field("incremental", description="COLMAP mapper; global = GLOMAP")
-    camera_model: CameraModel = Field("auto", description="COLMAP camera model")
-    intrinsics: str | None = Field(None, description="known camera params in COLMAP order, e.g. fx,fy,cx,cy")
-    device: Literal["auto", "cpu", "cuda"] = Field("auto", description="SfM device")
-    threads: int | None = Field(None, description="COLMAP threads per chunk (default: cores / max_workers)")
-
+class _LabelSettingsBase(BaseModel):
     def to_config(self) -> LabelConfig:
-        from ghost_tasks.cli.label import config_from_args
+        """The frozen config these settings ask for (one-line GhostError when they do not fit)."""
+        return label_config(self.model_dump())
 
-        return config_from_args(argparse.Namespace(**self.model_dump()))
+
+def _parameter(setting: LabelSetting) -> tuple:
+    """A pydantic field for one setting: choices become a Literal (a drop-down in the UI)."""
+    annotation = Literal[setting.choices] if setting.choices else setting.type  # type: ignore[valid-type]
+    if setting.default is None:
+        annotation = annotation | None
+    return annotation, Field(setting.default, description=setting.help)
+
+
+LabelSettings = create_model(
+    "LabelSettings",
+    __base__=_LabelSettingsBase,
+    __module__=__name__,
+    __doc__="What `ghost label` takes as flags; any change here makes a new label version.",
+    **{setting.name: _parameter(setting) for setting in LABEL_SETTINGS},
+)
 
 
 class Execution(BaseModel):

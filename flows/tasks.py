@@ -17,6 +17,7 @@ from ghost_tasks import pipeline
 from ghost_tasks.config import FramesConfig, LabelConfig
 from ghost_tasks.errors import GhostError
 from ghost_tasks.frames import Chunk
+from ghost_tasks.progress import ProgressEvent, Stage
 
 COLMAP_TAG = "colmap"  # `prefect concurrency-limit create colmap N` caps concurrent SfM chunks
 RETRIES = 3
@@ -51,7 +52,7 @@ RETRY_OPTIONS = dict(
 
 
 class ProgressArtifact:
-    """A pipeline `progress(stage, done, total)` callback that drives one UI progress bar.
+    """A pipeline progress listener that drives one UI progress bar from its ProgressEvents.
 
     Ingest reports every frame, so updates are sent when the stage changes, every `step`
     percent, or every `heartbeat_s` (SfM reports at least every 10 s), to spare the API."""
@@ -63,15 +64,17 @@ class ProgressArtifact:
         self.artifact_id = None
         self.sent = (None, -step, 0.0)  # stage, percent, monotonic time
 
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        percent = 100.0 * done / total if total else 0.0
+    def __call__(self, event: ProgressEvent) -> None:
+        percent = 100.0 * event.fraction
         now = time.monotonic()
         last_stage, last_percent, last_time = self.sent
-        if (stage == last_stage and percent - last_percent < self.step and percent < 100.0
+        if (event.stage is last_stage and percent - last_percent < self.step and percent < 100.0
                 and now - last_time < self.heartbeat_s):
             return
-        self.sent = (stage, percent, now)
-        text = f"{self.description}: {stage} {done}/{total}" if total > 1 else f"{self.description}: {stage}"
+        self.sent = (event.stage, percent, now)
+        text = f"{self.description}: {event.stage.value}"
+        if event.total > 1:
+            text += f" {event.done}/{event.total}"
         if self.artifact_id is None:
             self.artifact_id = create_progress_artifact(percent, description=text)
         else:
@@ -104,7 +107,7 @@ def label_chunk(store_uri: str, video_id: str, chunk: Chunk, num_frames: int, co
     """SfM, camera height, masks and QC for one chunk; writes an uncommitted label shard."""
     progress = ProgressArtifact(f"{video_id} chunk {chunk.chunk_index}", step=1.0)
     outcome = pipeline.label_video_chunk(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged)
-    progress("done", 1, 1)
+    progress(ProgressEvent(Stage.DONE, 1, 1))
     how = "reused the staged shard of an earlier run" if outcome.reused else f"in {outcome.seconds:.0f} s"
     get_run_logger().info("%s chunk %d: %s %s", video_id, chunk.chunk_index, outcome.counts, how)
     return outcome

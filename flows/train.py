@@ -8,7 +8,6 @@ prefect.yaml take the same fields as `ghost train`. No retries: a rerun with
 from __future__ import annotations
 
 import dataclasses
-import sys
 
 from prefect import flow, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
@@ -47,9 +46,3 @@ def train(config: TrainConfig) -> dict:
     )
     return {"run_dir": result.run_dir, "best_checkpoint": result.best_checkpoint, "last_checkpoint": result.last_checkpoint,
             "epochs_done": result.epochs_done, "label_version": result.label_version, "metrics": metrics}
-
-
-if __name__ == "__main__":
-    from flows.cli import main
-
-    sys.exit(main(["train", *sys.argv[1:]]))

@@ -26,6 +26,9 @@ CAMERA_MODEL_CHOICES = (
     "PINHOLE",
     "SIMPLE_PINHOLE",
 )
+IMAGE_FORMATS = ("jpeg", "png")  # how the store keeps frames (FramesConfig.image_format)
+MAPPERS = ("incremental", "global")  # SfmConfig.mapper: COLMAP's incremental mapper or GLOMAP
+SFM_DEVICES = ("auto", "cpu", "cuda")  # SfmConfig.device
 
 
 @dataclass(frozen=True)
@@ -172,3 +175,8 @@ def parse_size(text: str) -> tuple[int, int] | None:
     if width <= 0 or height <= 0:
         raise InputError(f"--size must be positive, got {text!r}")
     return width, height
+
+
+def format_size(size: tuple[int, int] | None) -> str:
+    """The inverse of `parse_size`: (1280, 720) -> `1280x720`; None -> `native`."""
+    return "native" if size is None else "x".join(str(side) for side in size)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +19,8 @@ from ghost_tasks.frames import Chunk
 from ghost_tasks.keyframes import select_keyframes
 from ghost_tasks.masks import FutureTrack, ends_below_view, future_track, render_trajectory_mask
 from ghost_tasks.qc import classify_before_mask, classify_mask
-from ghost_tasks.sfm import Progress, SfmFailure, SfmResult, SparseModel, reconstruct
+from ghost_tasks.progress import Progress, ProgressEvent, Stage
+from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct
 
 logger = logging.getLogger(__name__)
 
@@ -54,44 +55,51 @@ def label_chunk(
 ) -> ChunkLabels:
     """Label the owned frames of `chunk`; `frame_paths[i]` is frame `chunk.start + i`.
 
-    `progress(stage, done, total)` hears each stage as it starts (done 0 of total 1) and SfM's
-    own counts ("sfm extract", "sfm match", "sfm map") at least every 10 s."""
-    notify = progress or (lambda stage, done, total: logger.info("chunk %d: %s", chunk.chunk_index, stage))
+    `progress` hears each stage as it starts (done 0 of total 1) and SfM's own counts
+    (Stage.EXTRACT, MATCH, MAP) at least every 10 s, each with detail "chunk <index>"."""
+    unit = f"chunk {chunk.chunk_index}"
+
+    def notify(event: ProgressEvent) -> None:
+        event = replace(event, detail=unit)
+        if progress is None:
+            logger.info("%s: %s", unit, event.stage.value)
+        else:
+            progress(event)
+
     stage_seconds: dict[str, float] = {}
     clock = {"stage": None, "since": time.perf_counter()}
 
-    def report(stage: str) -> None:
+    def report(stage: Stage) -> None:
         now = time.perf_counter()
         if clock["stage"] is not None:
-            stage_seconds[clock["stage"]] = now - clock["since"]
+            stage_seconds[clock["stage"].value] = now - clock["since"]
         clock["stage"], clock["since"] = stage, now
-        notify(stage, 0, 1)
+        notify(ProgressEvent(stage, 0, 1))
 
     frame_indices = list(range(chunk.start, chunk.stop))
-    report("keyframes")
+    report(Stage.KEYFRAMES)
     keyframe_local = select_keyframes(frame_paths, frame_indices, config.keyframes)
     keyframe_of = np.arange(num_video_frames, dtype=np.int64)
     keyframe_of[chunk.start : chunk.stop] = keyframe_local
     keyframes = sorted(set(int(index) for index in keyframe_local))
-    report("sfm")
+    report(Stage.SFM)
     logger.info("chunk %d: sfm on %d keyframes of %d frames", chunk.chunk_index, len(keyframes), len(frame_indices))
     image_dir = frame_paths[0].parent
     names = [frame_paths[index - chunk.start].name for index in keyframes]
     try:
-        sfm = reconstruct(image_dir, names, work_dir, config.sfm,
-                          lambda stage, done, total: notify(f"sfm {stage}", done, total))
+        sfm = reconstruct(image_dir, names, work_dir, config.sfm, notify)
     except SfmFailure as failure:
         # A chunk SfM cannot reconstruct still gets labels: every frame unregistered, with why.
         logger.warning("chunk %d: %s", chunk.chunk_index, failure)
         sfm = SfmResult((), config.sfm.camera_model, (), (str(failure),))
-    report("camera height")
+    report(Stage.HEIGHT)
     heights = {model.model_id: estimate_camera_height(model, config.height) for model in sfm.models}
-    report("masks")
+    report(Stage.MASKS)
     labels = tuple(
         _label_frame(frame_index, num_video_frames, keyframe_of, sfm.models, heights, config)
         for frame_index in range(chunk.own_start, chunk.own_stop)
     )
-    report("done")
+    report(Stage.DONE)
     return ChunkLabels(chunk, labels, sfm, heights, keyframe_local, stage_seconds)
 
 

@@ -20,8 +20,8 @@ from ghost_tasks.config import FramesConfig, LabelConfig
 from ghost_tasks.errors import GhostError, InputError, StorageFull
 from ghost_tasks.frames import Chunk, plan_chunks, read_frames
 from ghost_tasks.labeling import label_chunk
+from ghost_tasks.progress import Progress, ProgressEvent, Stage, no_progress
 from ghost_tasks.qc import STATUSES, summarize
-from ghost_tasks.sfm import Progress
 
 logger = logging.getLogger(__name__)
 
@@ -93,10 +93,6 @@ class VideoSummary:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
-def _no_progress(stage: str, done: int, total: int) -> None:
-    return None
-
-
 def _frames_digest(content_sha256: str, config: FramesConfig) -> str:
     """A video id names content sampled with given settings: other fps/size is another video."""
     import hashlib
@@ -108,7 +104,7 @@ def _frames_digest(content_sha256: str, config: FramesConfig) -> str:
     return hashlib.sha256(f"{content_sha256}:{settings}".encode()).hexdigest()
 
 
-def ingest_video(source_uri: str, store_uri: str, config: FramesConfig, progress: Progress = _no_progress) -> IngestResult:
+def ingest_video(source_uri: str, store_uri: str, config: FramesConfig, progress: Progress = no_progress) -> IngestResult:
     """Decode, sample and resize a video (or image folder) into the store's frame shards."""
     from storage import open_store, video_id_from_digest
     from storage.sources import content_digest, local_source
@@ -130,7 +126,7 @@ def ingest_video(source_uri: str, store_uri: str, config: FramesConfig, progress
             buffer.append({"frame_index": frame.frame_index, "timestamp_s": frame.timestamp_s,
                            "image": encode_frame(frame.image, config)})
             num_frames += 1
-            progress("frames", num_frames, max(expected, num_frames))
+            progress(ProgressEvent(Stage.FRAMES, num_frames, max(expected, num_frames)))
             if len(buffer) == FRAMES_PER_SHARD:
                 shard_uris.append(store.write_frame_chunk(video_id, len(shard_uris), buffer))
                 buffer = []
@@ -179,7 +175,7 @@ def _expected_frames(path: Path, config: FramesConfig) -> int:
 
 
 def label_video_chunk(
-    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress = _no_progress,
+    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress = no_progress,
     reuse_staged: bool = True,
 ) -> ChunkOutcome:
     """Label one chunk from the store's frames and write its (uncommitted) label shard.
@@ -200,11 +196,7 @@ def label_video_chunk(
     with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{chunk.chunk_index}-") as scratch:
         frames_dir = Path(scratch) / "frames"
         paths = [Path(path) for path in store.materialize_frames(video_id, chunk.start, chunk.stop, frames_dir)]
-
-        def report(stage: str, done: int, total: int) -> None:
-            progress(f"chunk {chunk.chunk_index} {stage}", done, total)
-
-        result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, report)
+        result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, progress)
         frame_table = store.frames(video_id)
         timestamps = dict(zip(frame_table["frame_index"].to_pylist(), frame_table["timestamp_s"].to_pylist()))
         rows = [
@@ -315,7 +307,7 @@ def existing_summary(store_uri: str, ingest: IngestResult, config: LabelConfig) 
     return _summary_from(ingest, config.label_version, summary, store.uri, reused=True)
 
 
-def label_video(source_uri: str, store_uri: str, config: LabelConfig, progress: Progress = _no_progress) -> VideoSummary:
+def label_video(source_uri: str, store_uri: str, config: LabelConfig, progress: Progress = no_progress) -> VideoSummary:
     """Ingest, label every chunk in turn, and commit: the CLI's path through one video."""
     started = time.perf_counter()
     ingest = ingest_video(source_uri, store_uri, config.frames, progress)

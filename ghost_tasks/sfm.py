@@ -28,12 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from ghost_tasks.camera import FISHEYE_MODELS, Camera
-from ghost_tasks.config import CAMERA_MODEL_CHOICES, SfmConfig
+from ghost_tasks.config import CAMERA_MODEL_CHOICES, MAPPERS, SFM_DEVICES, SfmConfig
 from ghost_tasks.errors import GhostError
+from ghost_tasks.progress import Progress, ProgressEvent, Stage
 
 logger = logging.getLogger(__name__)
 
-Progress = Callable[[str, int, int], None]  # (stage, done, total)
 PROGRESS_INTERVAL_S = 10.0  # issue 10: progress at least every 30 s during SfM
 REFIT_MAX_ITERATIONS = 30  # bundle adjustment of an `auto` candidate on the mapped model
 REFIT_MAX_ERROR_PX = 100.0  # a refit worse than this diverged
@@ -80,17 +80,17 @@ class _Attempt:
 
 
 class _Watcher:
-    """Calls `progress(stage, done, total)` every PROGRESS_INTERVAL_S while a COLMAP call runs.
+    """Sends a ProgressEvent every PROGRESS_INTERVAL_S while a COLMAP call runs.
 
     `count()` is polled from this thread: rows of the feature database (read-only SQLite, so
     COLMAP's writer is never blocked) or the mapper's registrations. Errors while polling
     (a locked database) keep the last count; the watcher never fails the reconstruction."""
 
-    def __init__(self, progress: Progress | None, stage: str, total: int, count: Callable[[], int]) -> None:
+    def __init__(self, progress: Progress | None, stage: Stage, total: int, count: Callable[[], int]) -> None:
         self.progress, self.stage, self.total, self.count = progress, stage, total, count
         self.stopped = threading.Event()
         self.done = 0
-        self.thread = threading.Thread(target=self._run, name=f"sfm-progress-{stage}", daemon=True)
+        self.thread = threading.Thread(target=self._run, name=f"sfm-progress-{stage.value}", daemon=True)
 
     def _poll(self) -> None:
         try:
@@ -98,8 +98,8 @@ class _Watcher:
         except (sqlite3.Error, OSError):
             pass
         if self.progress is not None:
-            self.progress(self.stage, self.done, self.total)
-        logger.debug("sfm %s: %d/%d", self.stage, self.done, self.total)
+            self.progress(ProgressEvent(self.stage, self.done, self.total))
+        logger.debug("sfm %s: %d/%d", self.stage.value, self.done, self.total)
 
     def _run(self) -> None:
         while not self.stopped.wait(PROGRESS_INTERVAL_S):
@@ -107,7 +107,7 @@ class _Watcher:
 
     def __enter__(self) -> "_Watcher":
         if self.progress is not None:
-            self.progress(self.stage, 0, self.total)
+            self.progress(ProgressEvent(self.stage, 0, self.total))
         self.thread.start()
         return self
 
@@ -115,7 +115,7 @@ class _Watcher:
         self.stopped.set()
         self.thread.join()
         if exc[0] is None:
-            self.done = self.total if self.stage != "map" else self.done
+            self.done = self.total if self.stage is not Stage.MAP else self.done
             self._poll()
 
 
@@ -136,8 +136,8 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config:
                 progress: Progress | None = None) -> SfmResult:
     """Reconstruct the frames `image_names` of `image_dir`; scratch files go to `work_dir`.
 
-    `progress(stage, done, total)` hears "extract" (frames), "match" (pairs) and "map"
-    (frames registered) at least every PROGRESS_INTERVAL_S."""
+    `progress` hears Stage.EXTRACT (frames), MATCH (pairs) and MAP (frames registered) at
+    least every PROGRESS_INTERVAL_S, and REFIT as each `auto` candidate is refit."""
     import pycolmap
 
     _validate(config)
@@ -195,6 +195,8 @@ def _auto_incremental(database: Path, image_dir: Path, work_dir: Path, config: S
             candidate = _match_and_map(candidate_db, image_dir, out_dir, config, fixed=False, progress=progress)
             results.append((model_name, candidate, out_dir))
         elif attempt.reconstructions:
+            if progress is not None:
+                progress(ProgressEvent(Stage.REFIT, 0, 1))
             results.append((model_name, _refit(attempt, model_name), work_dir / f"sparse_{model_name}"))
     for model_name, candidate, _ in results:
         how = "mapped" if model_name == first or remap else "refit on its model"
@@ -256,12 +258,12 @@ def _validate(config: SfmConfig) -> None:
         raise GhostError(
             f"unknown camera model {config.camera_model!r}; choose one of {', '.join(CAMERA_MODEL_CHOICES)}"
         )
-    if config.mapper not in ("incremental", "global"):
-        raise GhostError(f"mapper must be incremental or global, got {config.mapper!r}")
+    if config.mapper not in MAPPERS:
+        raise GhostError(f"mapper must be one of {', '.join(MAPPERS)}, got {config.mapper!r}")
     if config.intrinsics is not None and config.camera_model == "auto":
         raise GhostError("--intrinsics needs --camera-model (e.g. PINHOLE for fx,fy,cx,cy)")
-    if config.device not in ("auto", "cpu", "cuda"):
-        raise GhostError(f"device must be auto, cpu or cuda, got {config.device!r}")
+    if config.device not in SFM_DEVICES:
+        raise GhostError(f"device must be one of {', '.join(SFM_DEVICES)}, got {config.device!r}")
 
 
 def _device(config: SfmConfig):
@@ -284,7 +286,7 @@ def _extract_features(database: Path, image_dir: Path, image_names: list[str], c
     extraction.sift.max_num_features = config.max_num_features
     extraction.sift.first_octave = config.first_octave
     extraction.num_threads = config.num_threads
-    with _Watcher(progress, "extract", len(image_names), _count_rows(database, "keypoints")):
+    with _Watcher(progress, Stage.EXTRACT, len(image_names), _count_rows(database, "keypoints")):
         pycolmap.extract_features(
             database,
             image_dir,
@@ -383,7 +385,7 @@ def _match(database: Path, config: SfmConfig, progress: Progress | None = None) 
     verification.ransac.random_seed = config.random_seed
     # Pairs the sequential matcher will try: each frame with its `overlap` successors.
     pairs = sum(min(config.overlap, num_images - 1 - index) for index in range(num_images))
-    with _Watcher(progress, "match", max(pairs, 1), _count_rows(database, "two_view_geometries")):
+    with _Watcher(progress, Stage.MATCH, max(pairs, 1), _count_rows(database, "two_view_geometries")):
         pycolmap.match_sequential(
             database,
             matching_options=matching,
@@ -405,7 +407,7 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
         if fixed:
             options.mapper.bundle_adjustment.refine_focal_length = False
             options.mapper.bundle_adjustment.refine_extra_params = False
-        with _Watcher(progress, "map", _num_images(database), lambda: 0):
+        with _Watcher(progress, Stage.MAP, _num_images(database), lambda: 0):
             reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
     else:
         options = pycolmap.IncrementalPipelineOptions()
@@ -431,7 +433,7 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
             registered[0] += 1
 
         # The initial pair registers two frames before the first next-image call.
-        with _Watcher(progress, "map", _num_images(database), lambda: registered[0] + 2 if registered[0] else 0):
+        with _Watcher(progress, Stage.MAP, _num_images(database), lambda: registered[0] + 2 if registered[0] else 0):
             reconstructions = pycolmap.incremental_mapping(database, image_dir, out_dir, options,
                                                            next_image_callback=next_image)
     reconstructions = {

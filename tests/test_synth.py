@@ -14,7 +14,7 @@ import pytest
 
 from ghost_tasks import geometry
 from ghost_tasks.camera import project_points
-from ghost_tasks.cli import synth as synth_cli
+from ghost_cli import synth as synth_cli
 from ghost_tasks.errors import GhostError
 from ghost_tasks.synth import SynthConfig, plan_clip, render_clip
 from storage import synthetic

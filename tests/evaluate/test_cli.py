@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from ghost_tasks.cli import main
+from ghost_cli import main
 from ghost_tasks.errors import InputError
 from ghost_tasks.evaluate import EvalConfig, GroundTruthConfig, evaluate
 from ghost_tasks.evaluate.openlanev2 import read_frame

@@ -49,7 +49,7 @@ def clip(tmp_path_factory) -> Path:
 
 def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
     store_root = tmp_path / "store"
-    command = [sys.executable, "-m", "flows", "dataset", "--inputs", str(clip), "--store", str(store_root),
+    command = [sys.executable, "-m", "ghost_cli", "flow", "dataset", "--inputs", str(clip), "--store", str(store_root),
                "--size", "native", "--camera-model", "SIMPLE_RADIAL", "--chunk-frames", "50", "--threads", "1",
                "--runner", "dask", "--address", dask_address]
     env = {**os.environ, "PREFECT_API_URL": PREFECT_API_URL.value(), "PYTHONPATH": str(ROOT)}

@@ -6,12 +6,13 @@ import pytest
 from prefect import flow
 
 from flows import tasks
-from flows.cli import main
 from flows.runners import build_task_runner
 from flows.settings import Execution, LabelSettings
+from ghost_cli import main
 from ghost_tasks.errors import GhostError, InputError
 from ghost_tasks.frames import Chunk
 from ghost_tasks.pipeline import ChunkOutcome, IngestResult
+from ghost_tasks.progress import ProgressEvent, Stage
 
 
 @pytest.mark.parametrize(
@@ -58,7 +59,7 @@ def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
 
     def fake_label(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
         calls.append((store_uri, reuse_staged))
-        progress("chunk 0: sfm", 1, 4)
+        progress(ProgressEvent(Stage.MATCH, 1, 4, "chunk 0"))
         return ChunkOutcome(video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1)
 
     monkeypatch.setattr(tasks.pipeline, "label_video_chunk", fake_label)
@@ -93,6 +94,22 @@ def test_cluster_runner_refuses_the_ephemeral_server():
 
 def test_cli_maps_flags_to_the_label_config(capsys):
     assert LabelSettings(size="native", fps=5).to_config().frames.size is None
-    assert main(["dataset", "--store", "memory://x", "--size", "12x"]) == 2
+    assert main(["flow", "dataset", "--store", "memory://x", "--size", "12x"]) == 2
     assert "size must be WxH" in capsys.readouterr().err
-    assert main(["dataset", "--store", "memory://x", "--runner", "ray"]) == 2
+    assert main(["flow", "dataset", "--store", "memory://x", "--runner", "ray"]) == 2
+
+
+def test_the_progress_artifact_shows_the_event_and_spares_the_api(monkeypatch):
+    sent = []
+    monkeypatch.setattr(tasks, "create_progress_artifact", lambda percent, description: sent.append(
+        (percent, description)) or "artifact-1")
+    monkeypatch.setattr(tasks, "update_progress_artifact", lambda artifact_id, percent, description: sent.append(
+        (percent, description)))
+    artifact = tasks.ProgressArtifact("video-x chunk 0", step=10.0)
+    for done in range(0, 101):  # one event per pair: only every 10 % reaches the API
+        artifact(ProgressEvent(Stage.MATCH, done, 100, "chunk 0"))
+    artifact(ProgressEvent(Stage.DONE, 1, 1))
+    assert sent[0] == (0.0, "video-x chunk 0: match 0/100")
+    assert sent[-2] == (100.0, "video-x chunk 0: match 100/100")
+    assert sent[-1] == (100.0, "video-x chunk 0: done")
+    assert len(sent) == 12

@@ -8,6 +8,7 @@ import pytest
 from ghost_tasks import geometry
 from ghost_tasks.config import SfmConfig
 from ghost_tasks.errors import GhostError
+from ghost_tasks.progress import ProgressEvent, Stage
 from ghost_tasks.sfm import SfmFailure, reconstruct
 
 FORWARD = Path(__file__).resolve().parents[3] / "shared" / "data" / "kitti_forward_straight"
@@ -24,14 +25,14 @@ def test_forward_motion_excerpt_reconstructs(tmp_path):
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2)
     events = []
-    result = reconstruct(FORWARD / "image_l", names, tmp_path, config, lambda *event: events.append(event))
+    result = reconstruct(FORWARD / "image_l", names, tmp_path, config, events.append)
     assert result.models, result.notes
     # Each COLMAP stage reports its start and its final count (the watcher's heartbeat in between).
-    finals = {stage: (done, total) for stage, done, total in events}
-    assert finals["extract"] == (len(names), len(names))
-    assert finals["match"][0] == finals["match"][1] > 0
-    assert finals["map"][0] >= 0.9 * len(names) and finals["map"][1] == len(names)
-    assert [stage for stage, done, _ in events if done == 0][:2] == ["extract", "match"]
+    finals = {event.stage: (event.done, event.total) for event in events}
+    assert finals[Stage.EXTRACT] == (len(names), len(names))
+    assert finals[Stage.MATCH][0] == finals[Stage.MATCH][1] > 0
+    assert finals[Stage.MAP][0] >= 0.9 * len(names) and finals[Stage.MAP][1] == len(names)
+    assert [event.stage for event in events if event.done == 0][:2] == [Stage.EXTRACT, Stage.MATCH]
     model = result.models[0]
     assert model.num_frames >= 0.9 * len(names)
     assert any("relaxed init" in note for note in result.notes), result.notes
@@ -67,10 +68,10 @@ def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
             count[0] += 1
             finished.wait(0.02)
 
-    with sfm._Watcher(lambda *event: events.append(event), "extract", 10, lambda: count[0]):
+    with sfm._Watcher(events.append, Stage.EXTRACT, 10, lambda: count[0]):
         silent_call()
-    heartbeats = [done for stage, done, total in events[1:-1]]
-    assert events[0] == ("extract", 0, 10) and events[-1] == ("extract", 10, 10)
+    heartbeats = [event.done for event in events[1:-1]]
+    assert events[0] == ProgressEvent(Stage.EXTRACT, 0, 10) and events[-1] == ProgressEvent(Stage.EXTRACT, 10, 10)
     assert len(heartbeats) >= 3 and heartbeats == sorted(heartbeats)  # reported during the call, never backwards
 
 
@@ -79,8 +80,8 @@ def test_the_watcher_survives_a_locked_or_missing_database(tmp_path, monkeypatch
 
     monkeypatch.setattr(sfm, "PROGRESS_INTERVAL_S", 0.01)
     events = []
-    with sfm._Watcher(lambda *event: events.append(event), "match", 5, sfm._count_rows(tmp_path / "none.db", "matches")):
+    with sfm._Watcher(events.append, Stage.MATCH, 5, sfm._count_rows(tmp_path / "none.db", "matches")):
         import time
 
         time.sleep(0.05)
-    assert events[0] == ("match", 0, 5) and events[-1] == ("match", 5, 5)
+    assert events[0] == ProgressEvent(Stage.MATCH, 0, 5) and events[-1] == ProgressEvent(Stage.MATCH, 5, 5)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import storage
-from ghost_tasks.cli import main
+from ghost_cli import main
 from ghost_tasks.errors import InputError
 from tests.storage.synthetic import VERSION, SyntheticVideo, png, write_video
 

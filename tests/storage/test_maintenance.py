@@ -8,7 +8,7 @@ import time
 import pytest
 
 import storage
-from ghost_tasks.cli import main as ghost
+from ghost_cli import main as ghost
 from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, label_rows, png, write_video
 
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from ghost_tasks.cli import main as ghost
+from ghost_cli import main as ghost
 from ghost_tasks.errors import InputError
 from ghost_tasks.overlays import overlay_red
 from ghost_tasks.train import ModelConfig, TrainConfig, predict_probabilities, train

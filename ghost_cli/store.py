@@ -56,7 +56,7 @@ def _size(count: int) -> str:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ghost_tasks.cli.label import add_store_argument  # noqa: PLC0415
+    from ghost_cli.arguments import add_store_argument  # noqa: PLC0415
     from storage.names import GC_GRACE_S  # noqa: PLC0415 (light: no pyarrow)
 
     parser = subparsers.add_parser("store", help="inspect, verify and clean a shard store")

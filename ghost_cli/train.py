@@ -9,7 +9,7 @@ logger = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ghost_tasks.cli.label import store_uri_argument
+    from ghost_cli.arguments import store_uri_argument
     from ghost_tasks.train.config import TrainConfig
 
     defaults = TrainConfig(store="", run_dir="")

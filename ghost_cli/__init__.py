@@ -1,5 +1,8 @@
 """`ghost` command line: each subcommand lives in its own module and registers itself.
 
+The top layer: it imports flows, ghost_tasks and storage, and nothing imports it
+(`python -m ghost_cli ...` is the same as `ghost ...`).
+
 Heavy imports (pycolmap, torch, prefect) happen inside the handlers so `ghost --help` is instant.
 """
 
@@ -14,12 +17,12 @@ from ghost_tasks.errors import GhostError
 
 # Modules that define `register(subparsers)`; each owns its subcommands.
 SUBCOMMAND_MODULES = (
-    "ghost_tasks.cli.label",  # label, export
-    "ghost_tasks.cli.synth",  # synth
-    "ghost_tasks.cli.store",  # store info|verify|gc
-    "ghost_tasks.cli.train",  # train, predict
-    "ghost_tasks.cli.evaluate",  # eval-gt, evaluate
-    "ghost_tasks.cli.flow",  # flow dataset|relabel|train|evaluate (Prefect)
+    "ghost_cli.label",  # label, export
+    "ghost_cli.synth",  # synth
+    "ghost_cli.store",  # store info|verify|gc
+    "ghost_cli.train",  # train, predict
+    "ghost_cli.evaluate",  # eval-gt, evaluate
+    "ghost_cli.flow",  # flow dataset|relabel|train|evaluate (Prefect)
 )
 
 

@@ -1,0 +1,5 @@
+import sys
+
+from ghost_cli import main
+
+sys.exit(main())

@@ -1,0 +1,99 @@
+"""`ghost label` and `ghost export`."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+from ghost_cli.arguments import add_label_arguments, add_store_argument, label_values
+from ghost_tasks.errors import GhostError
+from ghost_tasks.progress import ProgressEvent
+
+logger = logging.getLogger(__name__)
+
+
+def register(subparsers) -> None:
+    label = subparsers.add_parser("label", help="label videos or image folders into the store")
+    label.add_argument("inputs", nargs="+", metavar="INPUT", help="video files or image folders (any fsspec URL)")
+    add_store_argument(label)
+    add_label_arguments(label)
+    label.set_defaults(func=run_label)
+
+    export = subparsers.add_parser("export", help="write masks, frames.csv and COLMAP models per video")
+    add_store_argument(export)
+    export.add_argument("--out", required=True, help="output folder")
+    export.add_argument("--label-version", default=None, help="label version (default: latest complete)")
+    export.add_argument("--skip-damaged", action="store_true",
+                        help="leave out masks in damaged shards (listed in OUT/damaged.txt)")
+    export.set_defaults(func=run_export)
+
+
+class StageBars:
+    """One tqdm bar per stage and work unit ("drive chunk 0 match"); a new one closes the last bar."""
+
+    def __init__(self, label: str) -> None:
+        self.label = label
+        self.bar = None
+        self.key = None  # (stage, detail) of the open bar
+
+    def __call__(self, event: ProgressEvent) -> None:
+        from tqdm import tqdm
+
+        if (event.stage, event.detail) != self.key:
+            self.close()
+            self.key = (event.stage, event.detail)
+            description = " ".join(part for part in (self.label, event.detail, event.stage.value) if part)
+            self.bar = tqdm(total=event.total or None, desc=description, unit=event.stage.unit, leave=False)
+        if self.bar.total != event.total and event.total:
+            self.bar.total = event.total
+        if event.done == self.bar.n:
+            self.bar.refresh()  # a heartbeat with no new count still shows the elapsed time
+        self.bar.update(event.done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def run_label(args: argparse.Namespace) -> int:
+    from ghost_tasks.pipeline import label_video
+    from ghost_tasks.settings import label_config
+
+    config = label_config(label_values(args))
+    store_uri = args.store
+    failures = 0
+    for source in args.inputs:
+        name = os.path.basename(source.rstrip("/")) or source
+        bars = StageBars(name)
+        try:
+            summary = label_video(source, store_uri, config, bars)
+        except Exception as error:  # one broken input must not stop the others
+            bars.close()
+            failures += 1
+            if isinstance(error, GhostError):
+                reason = str(error)
+            else:
+                reason = f"internal error: {type(error).__name__}: {error} (rerun with --debug)"
+            print(f"ghost: {source}: {reason}", file=sys.stderr)
+            if args.debug:
+                raise
+            continue
+        bars.close()
+        counts = ", ".join(f"{key} {value}" for key, value in summary.counts.items() if value)
+        state = "already labeled" if summary.reused else f"{summary.seconds:.0f}s"
+        print(f"{source}: video {summary.video_id}, {summary.frames} frames ({counts}), yield {summary.yield_:.1%}, "
+              f"{summary.models} model(s), version {summary.label_version} [{state}]")
+    print(f"store: {store_uri}")
+    return 1 if failures else 0
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from storage import open_store
+
+    store = open_store(args.store)
+    written = store.export(args.out, version=args.label_version, skip_damaged=args.skip_damaged)
+    print(f"exported {len(written)} files to {args.out}")
+    return 0

@@ -1,5 +1,0 @@
-import sys
-
-from ghost_tasks.cli import main
-
-sys.exit(main())

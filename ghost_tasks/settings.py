@@ -1,0 +1,150 @@
+"""The labeling settings a user may change, declared once.
+
+`ghost label`'s flags, `ghost flow dataset|relabel`'s flags and the flows' Prefect parameters
+are all generated from `LABEL_SETTINGS`; `label_config` is the one place that turns their
+values into a `LabelConfig` and says, in one line, what is wrong with them. Defaults are not
+written here: each is read from its config dataclass field (ghost_tasks.config), where the
+paper section or measurement behind it is cited. The label version stays
+`LabelConfig.label_version`, a hash of the resulting config.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
+from ghost_tasks.config import (
+    CAMERA_MODEL_CHOICES,
+    IMAGE_FORMATS,
+    MAPPERS,
+    SFM_DEVICES,
+    LabelConfig,
+    format_size,
+    parse_size,
+)
+from ghost_tasks.errors import GhostError
+
+
+def _parse_intrinsics(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(value) for value in text.split(","))
+    except ValueError:
+        raise GhostError(f"--intrinsics must be comma-separated numbers, got {text!r}") from None
+
+
+def _format_intrinsics(params: tuple[float, ...]) -> str:
+    return ",".join(f"{value:g}" for value in params)
+
+
+@dataclass(frozen=True)
+class LabelSetting:
+    """One user-facing labeling setting: flag `--<name>`, flow parameter `<name>`."""
+
+    name: str
+    target: str  # where the value lands: "<LabelConfig field>.<field of that config>"
+    type: type  # the value as a user writes it (flag, JSON)
+    help: str
+    choices: tuple[str, ...] | None = None
+    to_config: Callable[[Any], Any] | None = None  # user value -> config value; None: as is
+    from_config: Callable[[Any], Any] | None = None  # config value -> user value; None: as is
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.name.replace("_", "-")
+
+    @property
+    def config_field(self) -> dataclasses.Field:
+        section, name = self.target.split(".")
+        section_type = LabelConfig.__dataclass_fields__[section].default_factory
+        return section_type.__dataclass_fields__[name]
+
+    @property
+    def default(self) -> Any:
+        """The config field's default in user form; None where the config computes it per machine."""
+        value = self.config_field.default
+        if value is dataclasses.MISSING:  # a default_factory (e.g. all cores) is the machine's
+            return None
+        return self.from_config(value) if self.from_config and value is not None else value
+
+
+LABEL_SETTINGS: tuple[LabelSetting, ...] = (
+    LabelSetting("size", "frames.size", str, "WxH box to fit frames in, or 'native'",
+                 to_config=parse_size, from_config=format_size),
+    LabelSetting("fps", "frames.fps", float, "sampling rate in frames per second (paper: 10)"),
+    LabelSetting("source_fps", "frames.source_fps", float, "frame rate of image folders (they carry no timing)"),
+    LabelSetting("chunk_frames", "frames.chunk_frames", int,
+                 "frames each SfM work unit labels (docs/labeling.md, 'Work units')"),
+    LabelSetting("frame_format", "frames.image_format", str, "how the store keeps frames (docs/store.md)",
+                 choices=IMAGE_FORMATS),
+    LabelSetting("mapper", "sfm.mapper", str, "COLMAP mapper; global = GLOMAP", choices=MAPPERS),
+    LabelSetting("camera_model", "sfm.camera_model", str,
+                 "COLMAP camera model; auto picks SIMPLE_RADIAL or SIMPLE_RADIAL_FISHEYE per video",
+                 choices=CAMERA_MODEL_CHOICES),
+    LabelSetting("intrinsics", "sfm.intrinsics", str,
+                 "known camera params in COLMAP order at the labeled frame size, e.g. fx,fy,cx,cy "
+                 "(with --size native: the camera's own K); kept fixed",
+                 to_config=_parse_intrinsics, from_config=_format_intrinsics),
+    LabelSetting("device", "sfm.device", str, "SfM device (cuda needs pycolmap-cuda12)", choices=SFM_DEVICES),
+    LabelSetting("threads", "sfm.num_threads", int,
+                 "COLMAP threads per work unit (default: all cores; in the flows, cores / max_workers)"),
+)
+SETTINGS_BY_NAME = {setting.name: setting for setting in LABEL_SETTINGS}
+
+
+def label_config(values: Mapping[str, Any] | None = None) -> LabelConfig:
+    """The LabelConfig for user values by setting name (missing or None: the default)."""
+    values = dict(values or {})
+    unknown = sorted(set(values) - set(SETTINGS_BY_NAME))
+    if unknown:
+        raise GhostError(f"unknown labeling setting(s) {', '.join(unknown)}; known: {', '.join(SETTINGS_BY_NAME)}")
+    user = {setting.name: _checked(setting, setting.default if values.get(setting.name) is None else values[setting.name])
+            for setting in LABEL_SETTINGS}
+    config = LabelConfig()
+    _check_together(user, config)
+    changes: dict[str, dict[str, Any]] = {}
+    for setting in LABEL_SETTINGS:
+        value = user[setting.name]
+        if value is None:
+            continue
+        section, name = setting.target.split(".")
+        changes.setdefault(section, {})[name] = setting.to_config(value) if setting.to_config else value
+    # Units overlap by at least the mask horizon, so their last owned frames keep their future.
+    horizon_frames = int(round(config.masks.horizon_seconds * user["fps"]))
+    changes["frames"]["chunk_overlap"] = max(config.frames.chunk_overlap, horizon_frames)
+    return replace(config, **{section: replace(getattr(config, section), **fields)
+                              for section, fields in changes.items()})
+
+
+def _checked(setting: LabelSetting, value: Any) -> Any:
+    """`value` as the setting's type (an int is a fine float), or a one-line GhostError."""
+    if value is None:
+        return None
+    if setting.type is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if not isinstance(value, setting.type) or isinstance(value, bool):
+        raise GhostError(f"{setting.flag} must be a {setting.type.__name__}, got {value!r}")
+    if setting.choices is not None and value not in setting.choices:
+        raise GhostError(f"{setting.flag} must be one of {', '.join(setting.choices)}, got {value!r}")
+    return value
+
+
+def _check_together(user: dict[str, Any], config: LabelConfig) -> None:
+    """Rules between settings, and ranges argparse and the flow parameters do not check."""
+    if user["fps"] <= 0 or user["source_fps"] <= 0:
+        raise GhostError("--fps and --source-fps must be positive")
+    if user["chunk_frames"] < config.horizon_frames:  # shorter units would map more overlap than they label
+        raise GhostError(f"--chunk-frames must be at least {config.horizon_frames} (the mask horizon)")
+    if user["threads"] is not None and user["threads"] < 1:
+        raise GhostError(f"--threads must be at least 1, got {user['threads']}")
+    if user["intrinsics"] is None:
+        return
+    model = user["camera_model"]
+    if model == "auto":
+        raise GhostError("--intrinsics needs --camera-model, e.g. --camera-model PINHOLE --intrinsics fx,fy,cx,cy")
+    from ghost_tasks.camera import MODEL_PARAMS
+
+    count, names = len(_parse_intrinsics(user["intrinsics"])), MODEL_PARAMS[model]
+    if count != len(names):
+        raise GhostError(f"--camera-model {model} takes {len(names)} parameters ({','.join(names)}), got {count}")

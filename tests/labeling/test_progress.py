@@ -1,0 +1,66 @@
+"""Typed progress: steps send ProgressEvents; the CLI's bars read their fields, never parse text."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ghost_cli.label import StageBars
+from ghost_tasks import labeling
+from ghost_tasks.config import LabelConfig
+from ghost_tasks.frames import Chunk
+from ghost_tasks.progress import ProgressEvent, Stage
+from ghost_tasks.sfm import SfmFailure
+
+
+def test_a_chunk_reports_its_stages_with_its_work_unit(monkeypatch):
+    def fake_reconstruct(image_dir, names, work_dir, config, progress):
+        progress(ProgressEvent(Stage.EXTRACT, 0, len(names)))
+        progress(ProgressEvent(Stage.EXTRACT, len(names), len(names)))
+        raise SfmFailure("no model (test)")
+
+    monkeypatch.setattr(labeling, "select_keyframes", lambda paths, indices, config: np.asarray(indices))
+    monkeypatch.setattr(labeling, "reconstruct", fake_reconstruct)
+    chunk = Chunk(chunk_index=2, start=0, own_start=0, own_stop=30, stop=30)
+    paths = [Path(f"/nowhere/{index:06d}.png") for index in range(30)]
+    events = []
+    result = labeling.label_chunk(paths, chunk, 30, Path("/nowhere/sfm"), LabelConfig(), events.append)
+    assert [event.stage for event in events] == [Stage.KEYFRAMES, Stage.SFM, Stage.EXTRACT, Stage.EXTRACT,
+                                                Stage.HEIGHT, Stage.MASKS, Stage.DONE]
+    assert {event.detail for event in events} == {"chunk 2"}
+    assert events[3] == ProgressEvent(Stage.EXTRACT, 30, 30, "chunk 2")
+    assert set(result.stage_seconds) == {"keyframes", "sfm", "camera height", "masks"}
+
+
+def test_stage_bars_open_one_bar_per_stage_and_unit(monkeypatch):
+    import tqdm
+
+    opened = []
+
+    class FakeBar:
+        def __init__(self, total, desc, unit, leave):
+            self.total, self.desc, self.unit, self.n = total, desc, unit, 0
+            opened.append(self)
+
+        def update(self, count):
+            self.n += count
+
+        def refresh(self):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(tqdm, "tqdm", FakeBar)
+    bars = StageBars("drive.mp4")
+    for event in (ProgressEvent(Stage.FRAMES, 1, 90), ProgressEvent(Stage.FRAMES, 90, 90),
+                  ProgressEvent(Stage.MATCH, 0, 40, "chunk 0"), ProgressEvent(Stage.MATCH, 40, 40, "chunk 0"),
+                  ProgressEvent(Stage.MATCH, 0, 40, "chunk 1")):
+        bars(event)
+    bars.close()
+    assert [(bar.desc, bar.unit, bar.total, bar.n) for bar in opened] == [
+        ("drive.mp4 frames", "frame", 90, 90),
+        ("drive.mp4 chunk 0 match", "pair", 40, 40),
+        ("drive.mp4 chunk 1 match", "pair", 40, 0),
+    ]
