@@ -32,7 +32,9 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
     parser.add_argument("--size", default=None, help="training WIDTHxHEIGHT (default 256x128 on CPU, 1280x704 on CUDA)")
     parser.add_argument("--frame-size", default=None, help="stored frame WIDTHxHEIGHT (default 320x160 on CPU, 1280x720 on CUDA)")
-    parser.add_argument("--arch", default="unet-resnet34", choices=("unet-resnet34", "segformer"))
+    from ghost_tasks.train.model import ARCHITECTURES, ModelConfig
+
+    parser.add_argument("--arch", default=ModelConfig.arch, choices=tuple(ARCHITECTURES))
     parser.add_argument("--batch-size", type=int, default=None, help="default 4 on CPU, 16 on CUDA")
     parser.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: as ghost train)")
     parser.add_argument("--steps", type=int, default=None, help="timed batches per figure (default 8 on CPU, 150 on CUDA)")

@@ -11,6 +11,7 @@ logger = logging.getLogger(__name__)
 def register(subparsers: argparse._SubParsersAction) -> None:
     from ghost_cli.arguments import store_uri_argument
     from ghost_tasks.train.config import TrainConfig
+    from ghost_tasks.train.model import ARCHITECTURES
 
     defaults = TrainConfig(store="", run_dir="")
     p = subparsers.add_parser(
@@ -25,7 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=defaults.epochs, help=f"(default {defaults.epochs}, paper)")
     p.add_argument("--lr", type=float, default=defaults.lr, help=f"Adam learning rate (default {defaults.lr:g}, paper)")
     p.add_argument("--size", default="x".join(map(str, defaults.size)), help="WIDTHxHEIGHT, multiples of 32 (default %(default)s, paper)")
-    p.add_argument("--arch", default=defaults.model.arch, choices=("unet-resnet34", "segformer"))
+    p.add_argument("--arch", default=defaults.model.arch, choices=tuple(ARCHITECTURES),
+                   help="; ".join(f"{name}: {arch.about}" for name, arch in ARCHITECTURES.items())
+                   + " (default %(default)s)")
     p.add_argument("--device", default=defaults.device, help="auto, cpu or cuda (default %(default)s)")
     p.add_argument("--init", default=None, metavar="CHECKPOINT", help="start from this checkpoint's weights (finetuning)")
     p.add_argument("--no-pretrained", action="store_true", help="random encoder init instead of ImageNet weights")

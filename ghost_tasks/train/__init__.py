@@ -7,11 +7,11 @@ Public entry points: `train(TrainConfig) -> TrainResult` and
 from ghost_tasks.train.config import TrainConfig, TrainResult
 from ghost_tasks.train.loop import train
 from ghost_tasks.train.loss import LossConfig, asymmetric_loss, soft_iou
-from ghost_tasks.train.model import ARCHS, ModelConfig, build_model
+from ghost_tasks.train.model import ARCHITECTURES, ModelConfig, build_model
 from ghost_tasks.train.predict import predict_path, predict_probabilities
 
 __all__ = [
-    "ARCHS",
+    "ARCHITECTURES",
     "LossConfig",
     "ModelConfig",
     "TrainConfig",

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
+from ghost_tasks.train.model import ARCHITECTURES
 
 if TYPE_CHECKING:
     import torch
@@ -21,7 +22,9 @@ logger = logging.getLogger(__name__)
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)  # paper, Pre-training: "standard ImageNet normalization"
 IMAGENET_STD = (0.229, 0.224, 0.225)
-SIZE_MULTIPLE = 32  # paper, Pre-training: both sides divisible by 32 (five encoder stride-2 stages)
+# paper, Pre-training: both sides divisible by 32 (five encoder stride-2 stages); a size every
+# registered network takes
+SIZE_MULTIPLE = max(arch.size_multiple for arch in ARCHITECTURES.values())
 
 
 def parse_size(text: str) -> tuple[int, int]:

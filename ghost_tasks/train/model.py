@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -21,7 +22,6 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-ARCHS = ("unet-resnet34", "segformer")
 _WARNED: set[str] = set()  # encoders whose missing weights were already reported
 
 
@@ -33,12 +33,36 @@ class ModelConfig:
     encoder_weights: str | None = None  # a local weights file; None: look in the HF / torch hub caches
 
 
+@dataclass(frozen=True)
+class Architecture:
+    """One network `--arch` can name: how smp builds it and what input it takes."""
+
+    smp_arch: str  # `arch` of smp.create_model
+    encoder: Callable[[ModelConfig], str]  # the smp encoder name for a config
+    size_multiple: int  # input sides must divide by this (the encoder's total stride)
+    about: str  # where it comes from, for --help and the docs
+
+
+# One entry per architecture: the CLI's --arch choices and the config check read this.
+ARCHITECTURES: dict[str, Architecture] = {
+    "unet-resnet34": Architecture(
+        "unet", lambda config: "resnet34", 32, "paper, Trajectory as Segmentation: UNet, ResNet34 encoder"),
+    "segformer": Architecture(
+        "segformer", lambda config: config.segformer_encoder, 32,
+        "paper's alternative; encoder ModelConfig.segformer_encoder (mit_b2)"),
+}
+
+
+def architecture(config: ModelConfig) -> Architecture:
+    """The registry entry for `config.arch`; an unknown name is a one-line InputError."""
+    try:
+        return ARCHITECTURES[config.arch]
+    except KeyError:
+        raise InputError(f"unknown architecture {config.arch!r}; choose one of {', '.join(ARCHITECTURES)}") from None
+
+
 def encoder_name(config: ModelConfig) -> str:
-    if config.arch == "unet-resnet34":
-        return "resnet34"
-    if config.arch == "segformer":
-        return config.segformer_encoder
-    raise InputError(f"unknown architecture {config.arch!r}; choose one of {', '.join(ARCHS)}")
+    return architecture(config).encoder(config)
 
 
 def build_model(config: ModelConfig) -> torch.nn.Module:
@@ -46,10 +70,8 @@ def build_model(config: ModelConfig) -> torch.nn.Module:
     import segmentation_models_pytorch as smp
 
     name = encoder_name(config)
-    if config.arch == "unet-resnet34":
-        model = smp.Unet(name, encoder_weights=None, classes=1, activation=None)
-    else:
-        model = smp.Segformer(name, encoder_weights=None, classes=1, activation=None)
+    model = smp.create_model(architecture(config).smp_arch, encoder_name=name, encoder_weights=None, classes=1,
+                             activation=None)
     if config.pretrained:
         path = find_encoder_weights(name, config.encoder_weights)
         if path is None:

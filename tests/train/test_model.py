@@ -98,3 +98,19 @@ def test_segformer_outputs_one_logit_channel_at_input_size(empty_caches):
 def test_unknown_arch_is_input_error():
     with pytest.raises(InputError, match="unknown architecture"):
         build_model(ModelConfig(arch="vgg"))
+
+
+def test_an_architecture_is_one_registry_entry(empty_caches, monkeypatch):
+    from ghost_cli import build_parser
+    from ghost_tasks.train import TrainConfig
+    from ghost_tasks.train.loop import _check_config
+    from ghost_tasks.train.model import ARCHITECTURES, Architecture
+
+    monkeypatch.setitem(ARCHITECTURES, "unet-resnet18", Architecture("unet", lambda config: "resnet18", 32, "test"))
+    args = build_parser().parse_args(["train", "--store", "memory://s", "--run-dir", "r", "--arch", "unet-resnet18"])
+    assert args.arch == "unet-resnet18"
+    config = ModelConfig(arch="unet-resnet18", pretrained=False)
+    _check_config(TrainConfig(store="memory://s", run_dir="r", model=config))
+    model = build_model(config)
+    assert type(model).__name__ == "Unet" and model.encoder.layer1[0].conv1.in_channels == 64
+    assert sum(p.numel() for p in model.parameters()) < 15e6  # ResNet18, not the default ResNet34
