@@ -34,7 +34,8 @@ def _with_default(help_text: str, default) -> str:
     return help_text if default is None or "default" in help_text else f"{help_text} (default: {default})"
 
 
-def add_label_arguments(parser: argparse.ArgumentParser, title: str = "labeling (changes the label version)") -> None:
+def add_label_arguments(parser: argparse.ArgumentParser,
+                        title: str = "labeling (changes the label version)") -> None:
     """One flag per labeling setting; values are checked together by `label_config`."""
     group = parser.add_argument_group(title)
     for setting in LABEL_SETTINGS:
@@ -48,7 +49,7 @@ def label_values(args: argparse.Namespace) -> dict:
 
 
 def add_model_arguments(parser: argparse.ArgumentParser, model, title: str) -> None:
-    """One flag per field of a pydantic model: Literal -> choices, bool -> on/off, Optional -> its inner type."""
+    """One flag per field of a pydantic model: Literal -> choices, bool -> on/off, X | None -> X."""
     group = parser.add_argument_group(title)
     for name, field in model.model_fields.items():
         annotation = field.annotation

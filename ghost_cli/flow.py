@@ -37,7 +37,8 @@ def register(subparsers) -> None:
         parser = flows.add_parser(name, help=text, description=text)
         add_store_argument(parser)
         if name == "dataset":
-            parser.add_argument("--inputs", nargs="*", default=[], metavar="URI", help="video files or image folders")
+            parser.add_argument("--inputs", nargs="*", default=[], metavar="URI",
+                                help="video files or image folders")
             parser.add_argument("--inbox", default=None, help=INBOX_HELP)
         else:
             parser.add_argument("--inbox", required=True, help=INBOX_HELP)
@@ -47,7 +48,8 @@ def register(subparsers) -> None:
         add_model_arguments(parser, Execution, "execution")
     for name in ("train", "evaluate"):
         parser = flows.add_parser(name, help=f"run the {name} flow", description=f"run the {name} flow")
-        parser.add_argument("config", help="the flow's config as JSON (TrainConfig / EvalConfig fields) or @file.json")
+        parser.add_argument("config",
+                            help="the flow's config as JSON (TrainConfig / EvalConfig fields) or @file.json")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         from flows.relabel import relabel
 
-        result = relabel(inbox=args.inbox, store=args.store, all=args.all, labeling=labeling, execution=execution)
+        result = relabel(inbox=args.inbox, store=args.store, all=args.all, labeling=labeling,
+                         execution=execution)
     for video in result["videos"]:
         line = f"{video['source_uri']}: {video['status']}"
         if video["summary"]:

@@ -16,7 +16,8 @@ logger = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     label = subparsers.add_parser("label", help="label videos or image folders into the store")
-    label.add_argument("inputs", nargs="+", metavar="INPUT", help="video files or image folders (any fsspec URL)")
+    label.add_argument("inputs", nargs="+", metavar="INPUT",
+                       help="video files or image folders (any fsspec URL)")
     add_store_argument(label)
     add_label_arguments(label)
     label.set_defaults(func=run_label)

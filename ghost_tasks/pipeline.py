@@ -104,7 +104,9 @@ def _frames_digest(content_sha256: str, config: FramesConfig) -> str:
     return hashlib.sha256(f"{content_sha256}:{settings}".encode()).hexdigest()
 
 
-def ingest_video(source_uri: str, store_uri: str, config: FramesConfig, progress: Progress = no_progress) -> IngestResult:
+def ingest_video(
+    source_uri: str, store_uri: str, config: FramesConfig, progress: Progress = no_progress
+) -> IngestResult:
     """Decode, sample and resize a video (or image folder) into the store's frame shards."""
     from storage import open_store, video_id_from_digest
     from storage.sources import content_digest, local_source
@@ -175,8 +177,8 @@ def _expected_frames(path: Path, config: FramesConfig) -> int:
 
 
 def label_video_chunk(
-    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress = no_progress,
-    reuse_staged: bool = True,
+    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig,
+    progress: Progress = no_progress, reuse_staged: bool = True,
 ) -> ChunkOutcome:
     """Label one chunk from the store's frames and write its (uncommitted) label shard.
 
