@@ -24,6 +24,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import storage  # noqa: E402
+from storage.schema import LabelRow  # noqa: E402
 
 VERSION = "bench"
 BUCKET = "ghost-bench"
@@ -57,6 +58,10 @@ def synthetic_samples(count: int, width: int, height: int, seed: int = 0) -> lis
     return samples
 
 
+def _mask(data: bytes) -> np.ndarray:
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+
+
 def fill_store(uri: str, options: dict, samples: list[tuple[bytes, bytes]], chunk: int) -> str:
     store = storage.open_store(uri, options)
     video_id = storage.video_id_from_digest("0" * 64, "bench")
@@ -66,8 +71,8 @@ def fill_store(uri: str, options: dict, samples: list[tuple[bytes, bytes]], chun
         frame_uris.append(store.write_frame_chunk(video_id, start // chunk, [
             {"frame_index": i, "timestamp_s": i / 10, "image": samples[i][0]} for i in indices]))
         label_uris.append(store.write_label_chunk(video_id, VERSION, start // chunk, [
-            {"frame_index": i, "timestamp_s": i / 10, "status": "ok", "reason": "", "camera_height": 1.5,
-             "model_id": 0, "mask_png": samples[i][1]} for i in indices], {}))
+            LabelRow(frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0, mask=_mask(samples[i][1]))
+            for i in indices], {}))
     store.commit_frames(video_id, {"fps": 10}, frame_uris)
     store.commit_labels(video_id, VERSION, {"bench": True}, {}, label_uris)
     return video_id

@@ -187,6 +187,7 @@ def label_video_chunk(
     A chunk an earlier (failed or killed) run already staged in this store is reused when the
     store confirms its shard intact; `reuse_staged=False` labels it again regardless."""
     from storage import open_store
+    from storage.schema import LabelRow
 
     store = open_store(store_uri)
     if reuse_staged:
@@ -208,20 +209,20 @@ def label_video_chunk(
         frame_table = store.frames(video_id)
         timestamps = dict(zip(frame_table["frame_index"].to_pylist(), frame_table["timestamp_s"].to_pylist()))
         rows = [
-            {
-                "frame_index": label.frame_index,
-                "timestamp_s": float(timestamps.get(label.frame_index, label.frame_index / config.frames.fps)),
-                "status": label.status,
-                "reason": label.reason,
-                "camera_height": label.camera_height,
-                "model_id": label.model_id,
-                "mask_png": _png(label.mask) if label.mask is not None else None,
-                "extra": {"keyframe": int(result.keyframe_of[label.frame_index - chunk.start])},
-            }
+            LabelRow(
+                frame_index=label.frame_index,
+                timestamp_s=float(timestamps.get(label.frame_index, label.frame_index / config.frames.fps)),
+                status=label.status,
+                reason=label.reason,
+                camera_height=label.camera_height,
+                model_id=label.model_id,
+                mask=label.mask,
+                keyframe=int(result.keyframe_of[label.frame_index - chunk.start]),
+            )
             for label in result.labels
         ]
         model_files = {
-            f"{chunk.chunk_index}-{model.model_id}": {path.name: path.read_bytes() for path in model_dir.iterdir() if path.is_file()}
+            model.model_id: {path.name: path.read_bytes() for path in model_dir.iterdir() if path.is_file()}
             for model, model_dir in zip(result.sfm.models, result.sfm.model_dirs)
         }
         counts = Counter(label.status for label in result.labels)
@@ -253,13 +254,6 @@ def _check_scratch(frame_bytes: int, chunk: Chunk) -> None:
         raise StorageFull(f"no space left for scratch in {folder}: unit {chunk.chunk_index} "
                           f"(frames {chunk.start}-{chunk.stop - 1}) needs about {needed:,} bytes, {free:,} free "
                           f"(set TMPDIR to a larger disk)")
-
-
-def _png(mask) -> bytes:
-    ok, encoded = cv2.imencode(".png", mask)
-    if not ok:
-        raise RuntimeError("PNG encoding of a mask failed")
-    return encoded.tobytes()
 
 
 def commit_video_labels(

@@ -13,8 +13,9 @@ import numpy as np
 
 from ghost_tasks.config import QcConfig
 from ghost_tasks.masks import FutureTrack
+from storage.schema import STATUSES, frames_with_future, label_yield
 
-STATUSES = ("ok", "stationary", "null", "unregistered", "no_future")
+__all__ = ["STATUSES", "FrameStatus", "classify_before_mask", "classify_mask", "summarize"]
 
 
 @dataclass(frozen=True)
@@ -64,13 +65,11 @@ def classify_mask(frame_index: int, mask: np.ndarray, ends_below_view: bool, con
 
 def summarize(counts: dict[str, int], heights: dict[str, float | None], notes: list[str]) -> dict:
     """Per-video counts, yield (ok / frames that have a future), heights and model notes."""
-    frames = sum(counts.values())
-    with_future = frames - counts.get("no_future", 0)
     return {
-        "frames": frames,
+        "frames": sum(counts.values()),
         "counts": {name: counts.get(name, 0) for name in STATUSES},
-        "yield": counts.get("ok", 0) / with_future if with_future else 0.0,
-        "frames_with_future": with_future,
+        "yield": label_yield(counts),
+        "frames_with_future": frames_with_future(counts),
         "camera_heights": dict(heights),
         "models": len(heights),
         "notes": list(notes),

@@ -1,42 +1,34 @@
-"""Whole-store operations: `ghost store info|verify|gc` and the `ghost export` folder layout."""
+"""Whole-store operations: `ghost store info|verify|gc` and the `ghost export` folder layout.
+
+The layer above `Store`: everything here goes through the store's public readers.
+"""
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import logging
 import os
 import posixpath
 import time
-from typing import TYPE_CHECKING
-
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from ghost_tasks.errors import InputError
-from storage.names import SHARD_DIGEST_CHARS, SHARD_NAME_RE, Layout, is_temp_name
-
-if TYPE_CHECKING:
-    from storage.store import Store
+from storage.names import GC_GRACE_S, SHARD_NAME_RE, Layout, is_temp_name
+from storage.schema import EXPORT_COLUMNS, HAS_MASK, OK, label_yield
+from storage.shards import check_shard
+from storage.store import Store
 
 logger = logging.getLogger(__name__)
 
-EXPORT_COLUMNS = ("frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id")
 DATA_TREES = ("frames/", "labels/", "models/")
-HASH_BLOCK = 1 << 22
 
 
 def _committed(store: "Store") -> list[tuple[str, dict]]:
     """(manifest path, manifest) for every committed frames and labels manifest."""
-    found = []
-    for video_id in store.videos():
-        rel = Layout.frames_manifest(video_id)
-        found.append((rel, store._manifest(rel)))
+    found = [(Layout.frames_manifest(video_id), store.frames_manifest(video_id)) for video_id in store.videos()]
     for version in store.label_versions(complete_only=False):
-        for video_id in sorted(store._labelled_videos(version)):
-            rel = Layout.labels_manifest(video_id, version)
-            found.append((rel, store._manifest(rel)))
+        for video_id in sorted(store.labelled_videos(version)):
+            found.append((Layout.labels_manifest(video_id, version), store.labels_manifest(video_id, version)))
     return found
 
 
@@ -50,22 +42,19 @@ def _shards_of(manifest: dict) -> list[tuple[str, int, int | None]]:
     return shards
 
 
-def info(store: "Store") -> dict:
+def info(store: Store) -> dict:
+    """Videos, frames, label versions (with status counts and yield), files and orphans."""
     files = store.backend.list_files()
     videos = store.videos()
-    frames = sum(store._frames_manifest(video_id)["num_frames"] for video_id in videos)
+    frames = sum(store.video_meta(video_id)["num_stored_frames"] for video_id in videos)
     versions = []
-    for record in store._version_records():
+    for record in store.label_version_records():
         version = record["label_version"]
-        labelled = sorted(store._labelled_videos(version))
+        labelled = sorted(store.labelled_videos(version))
         statuses: dict[str, int] = {}
-        for video_id in labelled:
-            for entry in store._labels_manifest(video_id, version)["shards"]:
-                for status in entry["status"]:
-                    statuses[status] = statuses.get(status, 0) + 1
+        for status in store.labels(version)["status"].to_pylist():
+            statuses[status] = statuses.get(status, 0) + 1
         total = sum(statuses.values())
-        # Yield as the labeling QC defines it: ok frames over the frames that have a future.
-        with_future = total - statuses.get("no_future", 0)
         versions.append(
             {
                 "version": version,
@@ -74,7 +63,7 @@ def info(store: "Store") -> dict:
                 "videos": len(labelled),
                 "frames": total,
                 "statuses": statuses,
-                "yield": statuses.get("ok", 0) / with_future if with_future else 0.0,
+                "yield": label_yield(statuses),
             }
         )
     referenced = {path for _, manifest in _committed(store) for path, _, _ in _shards_of(manifest)}
@@ -92,41 +81,7 @@ def info(store: "Store") -> dict:
     }
 
 
-def check_shard(store: "Store", rel: str, expected_bytes: int | None, expected_rows: int | None) -> list[str]:
-    """Problems of one shard: missing, size, checksum (from its name), rows, decoding.
-
-    Streams the file (shards of long chunks can be gigabytes): one pass to hash, then one row
-    group at a time to decode.
-    """
-    uri = store.backend.uri_of(rel)
-    try:
-        reader = store.backend.open_read(rel)
-    except FileNotFoundError:
-        return [f"missing shard {uri}"]
-    problems = []
-    with reader:
-        digest, size = hashlib.sha256(), 0
-        for block in iter(lambda: reader.read(HASH_BLOCK), b""):
-            digest.update(block)
-            size += len(block)
-        if expected_bytes is not None and size != expected_bytes:
-            problems.append(f"{uri}: {size} bytes, manifest says {expected_bytes}")
-        match = SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
-        hexdigest = digest.hexdigest()[:SHARD_DIGEST_CHARS]
-        if match is None or match["digest"] != hexdigest:
-            problems.append(f"{uri}: checksum mismatch (content sha256 {hexdigest}...)")
-        reader.seek(0)
-        try:
-            parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), page_checksum_verification=True)
-            rows = sum(parquet_file.read_row_group(group).num_rows for group in range(parquet_file.num_row_groups))
-        except (pa.ArrowInvalid, OSError) as error:
-            return problems + [f"{uri}: unreadable parquet: {error}"]
-    if expected_rows is not None and rows != expected_rows:
-        problems.append(f"{uri}: {rows} rows, manifest says {expected_rows}")
-    return problems
-
-
-def verify(store: "Store") -> list[str]:
+def verify(store: Store) -> list[str]:
     """Every manifest parses and every file it references is present, intact and readable."""
     problems = []
     try:
@@ -141,13 +96,13 @@ def verify(store: "Store") -> list[str]:
             problems.append(f"labels manifest {entry.path} has no version record")
     for rel, manifest in committed:
         for path, size, rows in _shards_of(manifest):
-            problems += check_shard(store, path, size, rows)
+            problems += check_shard(store.backend, path, size, rows)
     for problem in problems:
         logger.warning("verify: %s", problem)
     return problems
 
 
-def gc(store: "Store", older_than_s: float) -> list[str]:
+def gc(store: Store, older_than_s: float = GC_GRACE_S) -> list[str]:
     """Remove temp files and unreferenced shards last modified more than `older_than_s` ago.
 
     Files are listed before manifests are read, so a shard committed meanwhile is kept; shards
@@ -172,11 +127,18 @@ def gc(store: "Store", older_than_s: float) -> list[str]:
     return removed
 
 
-def export(store: "Store", out_dir: str, version: str, skip_damaged: bool = False) -> list[str]:
+def export(store: Store, out_dir: str | os.PathLike, version: str | None = None,
+           skip_damaged: bool = False) -> list[str]:
     """DIR/<video>/masks/<frame:06d>.png (status ok), DIR/<video>/frames.csv, DIR/<video>/models/<name>/*.
 
-    A mask in a damaged shard stops the export with the shard's name, or with `skip_damaged`
-    is left out (logged, and listed in DIR/damaged.txt)."""
+    `version` defaults to the latest complete one. A mask in a damaged shard stops the export
+    with the shard's name, or with `skip_damaged` is left out (logged, and listed in
+    DIR/damaged.txt)."""
+    out_dir = os.fspath(out_dir)
+    version = store.resolve_version(version)
+    rows_of: dict[str, list[dict]] = {}
+    for row in store.labels(version).to_pylist():  # sorted by video and frame
+        rows_of.setdefault(row["video_id"], []).append(row)
     damaged: list[str] = []
     written = []
 
@@ -186,17 +148,10 @@ def export(store: "Store", out_dir: str, version: str, skip_damaged: bool = Fals
             handle.write(data)
         written.append(path)
 
-    for video_id in sorted(store._labelled_videos(version)):
+    for video_id, rows in rows_of.items():
         video_dir = os.path.join(out_dir, video_id)
-        manifest = store._labels_manifest(video_id, version)
-        rows = sorted(
-            (dict(zip((*EXPORT_COLUMNS, "has_mask"), values))
-             for entry in manifest["shards"]
-             for values in zip(*(entry[name] for name in (*EXPORT_COLUMNS, "has_mask")))),
-            key=lambda row: row["frame_index"],
-        )
         for row in rows:
-            if row["status"] == "ok" and row["has_mask"]:
+            if row["status"] == OK and row[HAS_MASK]:
                 try:
                     mask = store.read_mask(video_id, version, row["frame_index"])
                 except InputError as error:

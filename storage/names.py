@@ -109,6 +109,13 @@ def check_model_name(name: str) -> str:
     return _matching(name, MODEL_NAME_RE, "model name", "[A-Za-z0-9_-]{1,64}")
 
 
+def model_name(chunk_index: int, model_id: int) -> str:
+    """A stored SfM model's name: unique per video, since each chunk numbers its models from 0."""
+    if isinstance(model_id, bool) or not isinstance(model_id, int) or model_id < 0:
+        raise InputError(f"invalid model id {model_id!r}: expected an int >= 0")
+    return check_model_name(f"{check_chunk_index(chunk_index)}-{model_id}")
+
+
 def check_model_file(name: str) -> str:
     return _matching(name, MODEL_FILE_RE, "model file name")
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+import posixpath
 import json
 import math
 from collections.abc import Iterable, Mapping
@@ -20,7 +21,25 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ghost_tasks.errors import InputError
-from storage.names import SCHEMA_VERSION, check_model_file, check_model_name
+from storage.names import (
+    SCHEMA_VERSION,
+    SHARD_DIGEST_CHARS,
+    SHARD_NAME_RE,
+    check_model_file,
+    check_model_name,
+)
+from storage.schema import (
+    EXTRA_COLUMN,
+    FRAME_SCHEMA,
+    HAS_MASK,
+    IMAGE_TYPE,
+    LABEL_INDEX_COLUMNS,
+    LABEL_SCHEMA,
+    LABEL_STATISTICS_COLUMNS,
+    MASK_COLUMN,
+    MODEL_SCHEMA,
+    LabelRow,
+)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 JPEG_SIGNATURE = b"\xff\xd8\xff"
@@ -28,6 +47,7 @@ JPEG_SIGNATURE = b"\xff\xd8\xff"
 FRAME_SUFFIXES = {PNG_SIGNATURE: ".png", JPEG_SIGNATURE: ".jpg"}
 INDEX_KEY = b"ghost.index"
 HEADER_KEY = b"ghost.header"
+HASH_BLOCK = 1 << 22  # bytes read at a time when checking a shard's checksum
 
 
 @dataclass(frozen=True)
@@ -39,44 +59,6 @@ class ShardConfig:
     compression: str = "none"
 
 
-IMAGE_TYPE = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
-
-FRAME_SCHEMA = pa.schema(
-    [
-        ("video_id", pa.string()),
-        ("chunk_index", pa.int32()),
-        ("frame_index", pa.int64()),
-        ("timestamp_s", pa.float64()),
-        ("image", IMAGE_TYPE),
-    ]
-)
-
-LABEL_SCHEMA = pa.schema(
-    [
-        ("video_id", pa.string()),
-        ("chunk_index", pa.int32()),
-        ("frame_index", pa.int64()),
-        ("timestamp_s", pa.float64()),
-        ("status", pa.string()),
-        ("reason", pa.string()),
-        ("camera_height", pa.float64()),
-        ("model_id", pa.int64()),
-        ("mask", IMAGE_TYPE),
-        ("extra", pa.string()),  # JSON object
-    ]
-)
-
-MODEL_SCHEMA = pa.schema(
-    [
-        ("video_id", pa.string()),
-        ("chunk_index", pa.int32()),
-        ("model_name", pa.string()),
-        ("filename", pa.string()),
-        ("data", pa.binary()),
-    ]
-)
-
-LABEL_INDEX_COLUMNS = ("frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id")
 
 
 def _hf_features(schema: pa.Schema) -> bytes:
@@ -141,10 +123,20 @@ def _frame_image(data: Any, what: str) -> tuple[bytes, str]:
     return bytes(data), suffix
 
 
-def _png(data: Any, what: str) -> bytes:
-    if not isinstance(data, (bytes, bytearray, memoryview)) or not bytes(data[:8]) == PNG_SIGNATURE:
-        raise InputError(f"{what} is not PNG bytes")
-    return bytes(data)
+def encode_mask(mask: Any, what: str) -> bytes:
+    """PNG bytes of a HxW mask, uint8 0/255 or bool, as OpenCV writes it (the stored format)."""
+    import cv2  # noqa: PLC0415
+    import numpy as np  # noqa: PLC0415
+
+    array = np.asarray(mask)
+    if array.dtype == np.bool_:
+        array = array.astype(np.uint8) * 255
+    if array.ndim != 2 or array.dtype != np.uint8 or np.any((array != 0) & (array != 255)):
+        raise InputError(f"{what} must be a HxW uint8 0/255 or bool array, got {array.dtype} {array.shape}")
+    ok, encoded = cv2.imencode(".png", array)
+    if not ok:
+        raise InputError(f"{what}: PNG encoding failed")
+    return encoded.tobytes()
 
 
 def _sorted_unique(rows: list[dict], what: str) -> list[dict]:
@@ -162,6 +154,10 @@ def _frame_index(row: Mapping, what: str) -> int:
         value = row["frame_index"]
     except (KeyError, TypeError):
         raise InputError(f"{what}: row without frame_index") from None
+    return _check_frame_index(value, what)
+
+
+def _check_frame_index(value: Any, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise InputError(f"{what}: frame_index must be an int >= 0, got {value!r}")
     return value
@@ -211,7 +207,7 @@ def _optional(value: Any, cast, what: str):
 
 
 def encode_labels(
-    video_id: str, version: str, chunk_index: int, rows: Iterable[Mapping], models: dict | None, config: ShardConfig,
+    video_id: str, version: str, chunk_index: int, rows: Iterable[LabelRow], models: dict | None, config: ShardConfig,
     chunk: Mapping | None = None,
 ) -> EncodedShard:
     """`models` is {"path": models shard name, "names": [...]} or None; recorded in the header.
@@ -221,24 +217,26 @@ def encode_labels(
     what = f"labels {version} of {video_id} chunk {chunk_index}"
     clean = []
     for row in rows:
-        index = _frame_index(row, what)
-        mask = row.get("mask_png")
+        if not isinstance(row, LabelRow):
+            raise InputError(f"{what}: rows must be storage.schema.LabelRow, got {type(row).__name__}")
+        index = _check_frame_index(row.frame_index, what)
         try:
-            extra = json.dumps(row.get("extra") or {}, sort_keys=True, allow_nan=False)
+            extra = json.dumps(row.extra_json(), sort_keys=True, allow_nan=False)
         except (TypeError, ValueError) as error:
             raise InputError(f"{what}: frame {index} extra is not JSON: {error}") from None
+        mask = None
+        if row.mask is not None:
+            mask = {"bytes": encode_mask(row.mask, f"{what}: mask {index}"), "path": f"{video_id}/{index:06d}.png"}
         clean.append(
             {
                 "frame_index": index,
-                "timestamp_s": _finite(row.get("timestamp_s"), f"{what}: timestamp_s"),
-                "status": str(row.get("status") or ""),
-                "reason": str(row.get("reason") or ""),
-                "camera_height": _optional(row.get("camera_height"), float, f"{what}: camera_height"),
-                "model_id": _optional(row.get("model_id"), int, f"{what}: model_id"),
-                "mask": None
-                if mask is None
-                else {"bytes": _png(mask, f"{what}: mask {index}"), "path": f"{video_id}/{index:06d}.png"},
-                "extra": extra,
+                "timestamp_s": _finite(row.timestamp_s, f"{what}: timestamp_s"),
+                "status": str(row.status or ""),
+                "reason": str(row.reason or ""),
+                "camera_height": _optional(row.camera_height, float, f"{what}: camera_height"),
+                "model_id": _optional(row.model_id, int, f"{what}: model_id"),
+                MASK_COLUMN: mask,
+                EXTRA_COLUMN: extra,
             }
         )
     clean = _sorted_unique(clean, what)
@@ -249,11 +247,10 @@ def encode_labels(
     columns["chunk_index"] = [chunk_index] * len(clean)
     table = pa.Table.from_pydict({name: columns[name] for name in LABEL_SCHEMA.names}, schema=LABEL_SCHEMA)
     index: dict[str, list] = {name: columns[name] for name in LABEL_INDEX_COLUMNS}
-    index["has_mask"] = [row["mask"] is not None for row in clean]
+    index[HAS_MASK] = [row[MASK_COLUMN] is not None for row in clean]
     header = {"kind": "labels", "video_id": video_id, "label_version": version, "chunk_index": chunk_index, "models": models,
               "chunk": dict(chunk) if chunk else None}
-    stats = ["video_id", "chunk_index", "frame_index", "timestamp_s", "status", "camera_height", "model_id"]
-    return _encode(table, header, index, stats, config)
+    return _encode(table, header, index, list(LABEL_STATISTICS_COLUMNS), config)
 
 
 def encode_models(video_id: str, chunk_index: int, model_files: Mapping[str, Mapping[str, bytes]]) -> EncodedShard:
@@ -278,6 +275,40 @@ def encode_models(video_id: str, chunk_index: int, model_files: Mapping[str, Map
     header = {"kind": "models", "video_id": video_id, "chunk_index": chunk_index}
     # Models are read whole, so default row groups; no statistics over the binary column.
     return _encode(table, header, index, ["video_id", "chunk_index", "model_name", "filename"], ShardConfig(row_group_rows=1 << 16))
+
+
+def check_shard(backend, rel: str, expected_bytes: int | None, expected_rows: int | None) -> list[str]:
+    """Problems of one shard in `backend`: missing, size, checksum (from its name), rows, decoding.
+
+    Streams the file (shards of long chunks can be gigabytes): one pass to hash, then one row
+    group at a time to decode.
+    """
+    uri = backend.uri_of(rel)
+    try:
+        reader = backend.open_read(rel)
+    except FileNotFoundError:
+        return [f"missing shard {uri}"]
+    problems = []
+    with reader:
+        digest, size = hashlib.sha256(), 0
+        for block in iter(lambda: reader.read(HASH_BLOCK), b""):
+            digest.update(block)
+            size += len(block)
+        if expected_bytes is not None and size != expected_bytes:
+            problems.append(f"{uri}: {size} bytes, manifest says {expected_bytes}")
+        match = SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
+        hexdigest = digest.hexdigest()[:SHARD_DIGEST_CHARS]
+        if match is None or match["digest"] != hexdigest:
+            problems.append(f"{uri}: checksum mismatch (content sha256 {hexdigest}...)")
+        reader.seek(0)
+        try:
+            parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), page_checksum_verification=True)
+            rows = sum(parquet_file.read_row_group(group).num_rows for group in range(parquet_file.num_row_groups))
+        except (pa.ArrowInvalid, OSError) as error:
+            return problems + [f"{uri}: unreadable parquet: {error}"]
+    if expected_rows is not None and rows != expected_rows:
+        problems.append(f"{uri}: {rows} rows, manifest says {expected_rows}")
+    return problems
 
 
 @dataclass(frozen=True)

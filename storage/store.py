@@ -35,13 +35,15 @@ from storage.names import (
     check_label_version,
     check_video_id,
     is_temp_name,
+    model_name,
     resolve_store_uri,
     shard_name,
 )
+from storage.schema import HAS_MASK, LABEL_INDEX_COLUMNS, LABEL_ROW_COLUMNS, LABELS_TABLE_SCHEMA, MASK_COLUMN, LabelRow
 from storage.shards import (
-    LABEL_INDEX_COLUMNS,
     ShardConfig,
     ShardFooter,
+    check_shard,
     encode_frames,
     encode_labels,
     encode_models,
@@ -160,13 +162,15 @@ class Store:
         self._manifests[rel] = manifest
         return manifest
 
-    def _frames_manifest(self, video_id: str) -> dict:
+    def frames_manifest(self, video_id: str) -> dict:
+        """The committed frames manifest of a video (docs/store.md); cached, do not modify."""
         manifest = self._manifest(Layout.frames_manifest(video_id))
         if manifest is None:
             raise InputError(f"no frames for video {video_id} in store {self.uri}")
         return manifest
 
-    def _labels_manifest(self, video_id: str, version: str) -> dict:
+    def labels_manifest(self, video_id: str, version: str) -> dict:
+        """The committed labels manifest of a video at `version`; cached, do not modify."""
         manifest = self._manifest(Layout.labels_manifest(video_id, version))
         if manifest is None:
             raise InputError(f"no labels version {version} for video {video_id} in store {self.uri}")
@@ -297,13 +301,13 @@ class Store:
         return self._commit(manifest_rel, manifest)
 
     def video_meta(self, video_id: str) -> dict:
-        manifest = self._frames_manifest(video_id)
+        manifest = self.frames_manifest(video_id)
         return {**manifest["meta"], "video_id": video_id, "committed_at": manifest["created_at"],
                 "num_stored_frames": manifest["num_frames"]}
 
     def frames(self, video_id: str) -> pa.Table:
         """frame_index, timestamp_s, chunk_index of a video's committed frames (no bytes read)."""
-        manifest = self._frames_manifest(video_id)
+        manifest = self.frames_manifest(video_id)
         columns: dict[str, list] = {"frame_index": [], "timestamp_s": [], "chunk_index": []}
         for entry in manifest["shards"]:
             columns["frame_index"] += entry["frame_index"]
@@ -331,7 +335,7 @@ class Store:
 
     def _frame_location(self, video_id: str, frame_index: int) -> FrameLocation:
         rel = Layout.frames_manifest(video_id)
-        location = self._locate(rel, self._frames_manifest(video_id)).get(int(frame_index))
+        location = self._locate(rel, self.frames_manifest(video_id)).get(int(frame_index))
         if location is None:
             raise InputError(f"video {video_id} has no frame {frame_index}")
         return location
@@ -352,7 +356,7 @@ class Store:
     def frame_bytes(self, video_id: str, start: int, stop: int | None) -> int:
         """Stored bytes of frames [start, stop), estimated from shard sizes (no data read)."""
         total = 0.0
-        for entry in self._frames_manifest(video_id)["shards"]:
+        for entry in self.frames_manifest(video_id)["shards"]:
             inside = sum(1 for index in entry["frame_index"] if index >= start and (stop is None or index < stop))
             total += entry["bytes"] * inside / max(entry["num_rows"], 1)
         return int(total)
@@ -384,19 +388,21 @@ class Store:
         rel = Layout.labels_manifest(video_id, label_version)
         return rel in self._manifests or self.backend.exists(rel)
 
-    def write_label_chunk(self, video_id: str, label_version: str, chunk_index: int, rows: Iterable[Mapping],
-                          model_files: Mapping[str, Mapping[str, bytes]] | None = None,
+    def write_label_chunk(self, video_id: str, label_version: str, chunk_index: int, rows: Iterable[LabelRow],
+                          model_files: Mapping[int, Mapping[str, bytes]] | None = None,
                           chunk_meta: Mapping[str, Any] | None = None) -> str:
         """Stage one chunk's labels and its COLMAP model files; returns the label shard's uri.
 
-        `chunk_meta` (JSON, with the chunk's "bounds") is kept in the shard's footer so that
-        `staged_label_chunk` can hand it back to a re-run."""
+        `model_files` maps the chunk's SfM model ids to their files; the store names the
+        models (`names.model_name`). `chunk_meta` (JSON, with the chunk's "bounds") is kept in
+        the shard's footer so that `staged_label_chunk` can hand it back to a re-run."""
         check_video_id(video_id)
         check_label_version(label_version)
         check_chunk_index(chunk_index)
         models = None
         if model_files:
-            encoded_models = encode_models(video_id, chunk_index, model_files)
+            named = {model_name(chunk_index, model_id): files for model_id, files in model_files.items()}
+            encoded_models = encode_models(video_id, chunk_index, named)
             models_rel = self._put_shard(Layout.models_dir(video_id, label_version), chunk_index, encoded_models)
             models = {"path": models_rel, "names": encoded_models.index["model_name"]}
         encoded = encode_labels(video_id, label_version, chunk_index, rows, models, self.config, chunk_meta)
@@ -412,8 +418,6 @@ class Store:
         and its models shard pass the checksum in their names. Damaged or foreign shards are
         skipped (left for `gc`), never an error.
         """
-        from storage.maintenance import check_shard  # noqa: PLC0415
-
         directory = Layout.labels_dir(video_id, label_version)
         youngest_allowed = time.time() - GC_GRACE_S / 2
         candidates = []
@@ -422,7 +426,7 @@ class Store:
             if match and int(match["chunk"]) == chunk_index and entry.mtime > youngest_allowed:
                 candidates.append(entry)
         for entry in sorted(candidates, key=lambda item: -item.mtime):
-            problems = check_shard(self, entry.path, None, None)
+            problems = check_shard(self.backend, entry.path, None, None)
             try:
                 header = self._footer(entry.path).header if not problems else {}
             except InputError as error:
@@ -436,7 +440,7 @@ class Store:
                 problems.append(f"chunk bounds {chunk.get('bounds')} != {list(bounds)}")
             models = header.get("models")
             if not problems and models:
-                problems += check_shard(self, models["path"], None, None)
+                problems += check_shard(self.backend, models["path"], None, None)
             if problems:
                 logger.warning("staged shard %s not reused: %s", self.backend.uri_of(entry.path), "; ".join(problems))
                 with self._lock:
@@ -495,7 +499,8 @@ class Store:
             if _json_bytes(existing["config"], "config") != _json_bytes(record["config"], "config"):
                 raise InputError(f"label version {version} already exists with a different config")
 
-    def _version_records(self) -> list[dict]:
+    def label_version_records(self) -> list[dict]:
+        """Every label version's record (version, created_at, config), oldest first."""
         records = []
         for entry in self.backend.list_files(Layout.VERSION_RECORDS):
             name = posixpath.basename(entry.path)
@@ -505,7 +510,8 @@ class Store:
                     records.append(record)
         return sorted(records, key=lambda record: (record["created_at"], record["label_version"]))
 
-    def _labelled_videos(self, version: str) -> set[str]:
+    def labelled_videos(self, version: str) -> set[str]:
+        """Videos with labels committed at `version`."""
         prefix = f"{Layout.LABEL_MANIFESTS}/{check_label_version(version)}"
         names = [posixpath.basename(entry.path) for entry in self.backend.list_files(prefix)]
         return {name[: -len(".json")] for name in names if name.endswith(".json") and not is_temp_name(name)}
@@ -513,16 +519,17 @@ class Store:
     def label_versions(self, complete_only: bool = True) -> list[str]:
         """Versions oldest first; complete = labels committed for every video with frames."""
         videos = set(self.videos())
-        versions = [record["label_version"] for record in self._version_records()]
+        versions = [record["label_version"] for record in self.label_version_records()]
         if not complete_only:
             return versions
-        return [version for version in versions if videos and videos <= self._labelled_videos(version)]
+        return [version for version in versions if videos and videos <= self.labelled_videos(version)]
 
     def latest_version(self) -> str | None:
         versions = self.label_versions()
         return versions[-1] if versions else None
 
-    def _resolve_version(self, version: str | None) -> str:
+    def resolve_version(self, version: str | None) -> str:
+        """`version` checked to exist, or the latest complete one when None."""
         if version is not None:
             check_label_version(version)
             if self._manifest(Layout.version_record(version)) is None:
@@ -537,31 +544,29 @@ class Store:
 
     def labels(self, version: str | None = None) -> pa.Table:
         """One row per labelled frame of every video at `version` (default: latest complete)."""
-        version = self._resolve_version(version)
-        columns: dict[str, list] = {name: [] for name in ("video_id", *LABEL_INDEX_COLUMNS, "has_mask")}
-        for video_id in sorted(self._labelled_videos(version)):
-            for entry in self._labels_manifest(video_id, version)["shards"]:
+        version = self.resolve_version(version)
+        columns: dict[str, list] = {name: [] for name in LABELS_TABLE_SCHEMA.names}
+        for video_id in sorted(self.labelled_videos(version)):
+            for entry in self.labels_manifest(video_id, version)["shards"]:
                 columns["video_id"] += [video_id] * entry["num_rows"]
-                for name in (*LABEL_INDEX_COLUMNS, "has_mask"):
+                for name in (*LABEL_INDEX_COLUMNS, HAS_MASK):
                     columns[name] += entry[name]
-        types = {"video_id": pa.string(), "frame_index": pa.int64(), "timestamp_s": pa.float64(), "status": pa.string(),
-                 "reason": pa.string(), "camera_height": pa.float64(), "model_id": pa.int64(), "has_mask": pa.bool_()}
-        table = pa.table({name: pa.array(values, types[name]) for name, values in columns.items()})
+        table = pa.Table.from_pydict(columns, schema=LABELS_TABLE_SCHEMA)
         return table.sort_by([("video_id", "ascending"), ("frame_index", "ascending")])
 
     def read_mask(self, video_id: str, version: str, frame_index: int) -> bytes | None:
         """PNG bytes of a frame's mask, None when the frame has a label but no mask."""
         manifest_rel = Layout.labels_manifest(video_id, version)
-        location = self._locate(manifest_rel, self._labels_manifest(video_id, version)).get(int(frame_index))
+        location = self._locate(manifest_rel, self.labels_manifest(video_id, version)).get(int(frame_index))
         if location is None:
             raise InputError(f"labels {version} of {video_id} have no frame {frame_index}")
-        cell = self._read_cell(location.shard, location.row_group, location.row, "mask")
+        cell = self._read_cell(location.shard, location.row_group, location.row, MASK_COLUMN)
         return None if cell is None else cell["bytes"]
 
     def label_rows(self, video_id: str, version: str) -> pa.Table:
         """Every label column but the mask bytes, for one video (reads the shards' small columns)."""
-        manifest = self._labels_manifest(video_id, version)
-        columns = [name for name in ("frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id", "extra")]
+        manifest = self.labels_manifest(video_id, version)
+        columns = list(LABEL_ROW_COLUMNS)
         tables = []
         for entry in manifest["shards"]:
             with self._lock:
@@ -569,7 +574,7 @@ class Store:
         return pa.concat_tables(tables).sort_by("frame_index")
 
     def label_summary(self, video_id: str, version: str) -> dict:
-        return dict(self._labels_manifest(video_id, version)["summary"])
+        return dict(self.labels_manifest(video_id, version)["summary"])
 
     def label_config(self, version: str) -> dict:
         check_label_version(version)
@@ -581,7 +586,7 @@ class Store:
     def models(self, video_id: str, version: str) -> dict[str, dict[str, bytes]]:
         """COLMAP model files per model name, e.g. {"0": {"cameras.bin": ..., ...}}."""
         result: dict[str, dict[str, bytes]] = {}
-        for entry in self._labels_manifest(video_id, version)["shards"]:
+        for entry in self.labels_manifest(video_id, version)["shards"]:
             if not entry.get("models"):
                 continue
             with self._lock:
@@ -590,32 +595,11 @@ class Store:
                 result.setdefault(name, {})[filename] = data
         return result
 
-    # ---------------------------------------------------------------- maintenance and readers
-
-    def export(self, out_dir: str | os.PathLike, version: str | None = None, skip_damaged: bool = False) -> list[str]:
-        from storage.maintenance import export  # noqa: PLC0415
-
-        return export(self, os.fspath(out_dir), self._resolve_version(version), skip_damaged)
-
-    def info(self) -> dict:
-        from storage.maintenance import info  # noqa: PLC0415
-
-        return info(self)
-
-    def verify(self) -> list[str]:
-        from storage.maintenance import verify  # noqa: PLC0415
-
-        return verify(self)
-
-    def gc(self, older_than_s: float = GC_GRACE_S) -> list[str]:
-        """Remove temp files and unreferenced shards older than `older_than_s` (protects live writers)."""
-        from storage.maintenance import gc  # noqa: PLC0415
-
-        return gc(self, older_than_s)
+    # ---------------------------------------------------------------- readers
 
     def torch_dataset(self, version: str | None = None, videos: Iterable[str] | None = None,
                       statuses: Iterable[str] | None = ("ok",), skip_damaged: bool = False):
         """Map-style torch Dataset of (RGB uint8 HxWx3, mask uint8 HxW 0/255, meta)."""
         from storage.dataset import LabelledFrames  # noqa: PLC0415
 
-        return LabelledFrames.from_store(self, self._resolve_version(version), videos, statuses, skip_damaged)
+        return LabelledFrames.from_store(self, self.resolve_version(version), videos, statuses, skip_damaged)

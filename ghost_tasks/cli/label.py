@@ -159,8 +159,8 @@ def run_label(args: argparse.Namespace) -> int:
 
 def run_export(args: argparse.Namespace) -> int:
     from storage import open_store
+    from storage.maintenance import export
 
-    store = open_store(args.store)
-    written = store.export(args.out, version=args.label_version, skip_damaged=args.skip_damaged)
+    written = export(open_store(args.store), args.out, version=args.label_version, skip_damaged=args.skip_damaged)
     print(f"exported {len(written)} files to {args.out}")
     return 0

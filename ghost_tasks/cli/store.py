@@ -7,8 +7,9 @@ import argparse
 
 def _info(args: argparse.Namespace) -> int:
     import storage  # noqa: PLC0415
+    from storage.maintenance import info  # noqa: PLC0415
 
-    summary = storage.open_store(args.store).info()
+    summary = info(storage.open_store(args.store))
     print(f"store     {summary['uri']}")
     print(f"videos    {summary['videos']}")
     print(f"frames    {summary['frames']}")
@@ -27,9 +28,10 @@ def _info(args: argparse.Namespace) -> int:
 
 def _verify(args: argparse.Namespace) -> int:
     import storage  # noqa: PLC0415
+    from storage.maintenance import verify  # noqa: PLC0415
 
     store = storage.open_store(args.store)
-    problems = store.verify()
+    problems = verify(store)
     for problem in problems:
         print(f"problem: {problem}")
     print(f"{store.uri}: {'OK' if not problems else f'{len(problems)} problem(s)'}")
@@ -38,9 +40,10 @@ def _verify(args: argparse.Namespace) -> int:
 
 def _gc(args: argparse.Namespace) -> int:
     import storage  # noqa: PLC0415
+    from storage.maintenance import gc  # noqa: PLC0415
 
     store = storage.open_store(args.store)
-    removed = store.gc(older_than_s=args.older_than)
+    removed = gc(store, older_than_s=args.older_than)
     for path in removed:
         print(f"removed {path}")
     print(f"{store.uri}: removed {len(removed)} file(s) older than {args.older_than:g} s")

@@ -11,6 +11,7 @@ from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey
 
 from flows.settings import Execution
 from storage import open_store
+from storage.maintenance import verify
 from tests.flows.conftest import LABELING, THREADS, chunk_runs, dask_task_names, render_clip, task_runs
 
 
@@ -32,7 +33,7 @@ def test_dataset_labels_good_clips_and_reports_the_corrupt_one(labeled_store):
     assert videos["a.mp4"]["summary"]["counts"]["ok"] > 0
     assert videos["bad.mp4"]["status"] == "failed" and "InputError" in videos["bad.mp4"]["reason"]
     store = open_store(labeled_store["store"])
-    assert store.verify() == []
+    assert verify(store) == []
     assert len(store.videos()) == 2
     runs = task_runs("first-run")
     assert sorted(run.state_name for run in chunk_runs("first-run")) == ["Completed", "Completed"]
@@ -72,7 +73,7 @@ def test_relabel_on_dask_labels_only_the_new_clip(labeled_store, inbox, dask_add
     assert chunk.state_name == "Completed" and videos["c.mp4"]["summary"]["video_id"] in chunk.name
     assert {"ingest", "label_chunk"} <= dask_task_names(dask_address)  # SfM ran on a Dask worker
     store = open_store(labeled_store["store"])
-    assert len(store.videos()) == 3 and store.verify() == []
+    assert len(store.videos()) == 3 and verify(store) == []
 
 
 def test_dataset_flow_on_dask_reuses_the_store(labeled_store, inbox, dask_address):

@@ -22,6 +22,7 @@ from prefect.settings import PREFECT_API_URL
 from flows.dataset import dataset
 from flows.settings import Execution, LabelSettings
 from storage import open_store
+from storage.maintenance import verify
 from tests.flows.conftest import render_clip
 
 UNITS = LabelSettings(size="native", camera_model="SIMPLE_RADIAL", chunk_frames=50, threads=1)  # 3 units
@@ -68,9 +69,9 @@ def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
     resumed = dataset(store=str(store_root), inputs=[str(clip)], labeling=UNITS, execution=Execution(max_workers=2))
     assert resumed["counts"] == {"labeled": 1, "already labeled": 0, "failed": 0}, resumed
     store = open_store(str(store_root))
-    assert store.verify() == []
+    assert verify(store) == []
     [video_id] = store.videos()
-    manifest = store._labels_manifest(video_id, store.latest_version())
+    manifest = store.labels_manifest(video_id, store.latest_version())
     referenced = {entry["path"] for entry in manifest["shards"]}
     assert len(referenced) == 3 and referenced & before, "the staged unit was not reused"
     rows = label_rows(store.uri)

@@ -19,6 +19,7 @@ from ghost_tasks.errors import InputError
 from ghost_tasks.labeling import ChunkLabels, FrameLabel
 from ghost_tasks.sfm import SfmResult
 from storage import open_store
+from storage.maintenance import verify
 from tests.flows.conftest import LABELING, THREADS
 
 RELATIVE_STORE = "./data/store"  # the Makefile's STORE, as a user types it
@@ -66,7 +67,7 @@ def test_make_clean_and_a_second_clone_relabel_from_scratch(clip, tmp_path, monk
     assert other["summary"]["manifest_uri"].startswith(f"file://{second_clone}/data/store/")
     for root in (first_clone, second_clone):
         store = open_store(str(root / "data" / "store"))
-        assert store.verify() == [] and store.latest_version() == LABELING.to_config().label_version
+        assert verify(store) == [] and store.latest_version() == LABELING.to_config().label_version
 
 
 @pytest.fixture
@@ -94,7 +95,7 @@ def rerun(clip: Path, store_root: Path, monkeypatch) -> tuple[dict, int]:
     video = label(clip)
     assert video["status"] == "labeled", video["reason"]
     store = open_store(str(store_root))
-    assert store.verify() == []
+    assert verify(store) == []
     assert store.labels()["frame_index"].to_pylist() == list(range(video["summary"]["frames"]))  # each frame once
     return video, labeler.calls
 

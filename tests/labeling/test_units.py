@@ -14,6 +14,7 @@ from ghost_tasks.config import FramesConfig
 from ghost_tasks.frames import plan_chunks
 from ghost_tasks.geometry import mask_iou
 from storage import open_store
+from storage.maintenance import verify
 
 UNIT_FRAMES = 60  # three units on a 170-frame clip
 
@@ -40,12 +41,12 @@ def units_store(tmp_path_factory) -> tuple[Path, Path]:
 def test_every_frame_is_labeled_once_across_units(units_store):
     clip, store_dir = units_store
     store = open_store(str(store_dir))
-    assert store.verify() == []
+    assert verify(store) == []
     [video_id] = store.videos()
     version = store.latest_version()
     rows = store.label_rows(video_id, version)
     assert rows["frame_index"].to_pylist() == list(range(170))
-    manifest_chunks = {entry["chunk_index"] for entry in store._labels_manifest(video_id, version)["shards"]}
+    manifest_chunks = {entry["chunk_index"] for entry in store.labels_manifest(video_id, version)["shards"]}
     assert manifest_chunks == {0, 1, 2}
     assert len(store.label_summary(video_id, version)["camera_heights"]) >= 3  # a height per unit's model
 
@@ -89,7 +90,7 @@ def test_a_cut_in_the_middle_gives_two_models_both_labeled(tmp_path):
     store_dir = tmp_path / "store"
     label([str(folder)], store_dir)
     store = open_store(str(store_dir))
-    assert store.verify() == []
+    assert verify(store) == []
     [video_id] = store.videos()
     version = store.latest_version()
     rows = store.labels(version)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 import storage
+from storage.schema import LabelRow
 
 VERSION = "v1-test"
 CONFIG = {"mask_width": 1.5, "window": 50}
@@ -62,27 +63,28 @@ def frame_rows(video: SyntheticVideo, chunk: int) -> list[dict]:
     return [{"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))} for i in video.frame_indices(chunk)]
 
 
-def label_rows(video: SyntheticVideo, chunk: int) -> list[dict]:
+def label_rows(video: SyntheticVideo, chunk: int) -> list[LabelRow]:
     rows = []
     for i in video.frame_indices(chunk):
         ok = video.status(i) == "ok"
         rows.append(
-            {
-                "frame_index": i,
-                "timestamp_s": i / 10,
-                "status": video.status(i),
-                "reason": "" if ok else "no trajectory",
-                "camera_height": 1.4 + chunk / 10 if ok else None,
-                "model_id": chunk,
-                "mask_png": png(video.mask(i)) if ok else None,
-                "extra": {"chunk": chunk},
-            }
+            LabelRow(
+                frame_index=i,
+                timestamp_s=i / 10,
+                status=video.status(i),
+                reason="" if ok else "no trajectory",
+                camera_height=1.4 + chunk / 10 if ok else None,
+                model_id=chunk,
+                mask=video.mask(i) if ok else None,
+                extra={"chunk": chunk},
+            )
         )
     return rows
 
 
-def model_files(chunk: int) -> dict[str, dict[str, bytes]]:
-    return {str(chunk): {name: f"{name}:{chunk}".encode() for name in ("cameras.bin", "images.bin", "points3D.bin")}}
+def model_files(chunk: int) -> dict[int, dict[str, bytes]]:
+    """Chunk `chunk`'s one SfM model, numbered like the chunk (stored as model_name(chunk, chunk))."""
+    return {chunk: {name: f"{name}:{chunk}".encode() for name in ("cameras.bin", "images.bin", "points3D.bin")}}
 
 
 def write_video(store, video: SyntheticVideo, version: str = VERSION) -> None:

@@ -11,6 +11,7 @@ import time
 import pytest
 
 import storage
+from storage.maintenance import gc, info, verify
 from tests.storage.conftest import subprocess_env
 from tests.storage.synthetic import VERSION, SyntheticVideo, write_video
 
@@ -28,7 +29,7 @@ def start_writer(uri: str, names: list[str], env: dict | None = None) -> subproc
 
 def assert_all_or_nothing(store, videos: list[SyntheticVideo]) -> None:
     """Each video is absent or whole, at the frames level and at the labels level."""
-    assert store.verify() == []
+    assert verify(store) == []
     for video in videos:
         if store.has_frames(video.video_id):
             assert store.frames(video.video_id)["frame_index"].to_pylist() == list(range(video.num_frames))
@@ -64,8 +65,8 @@ def crash_trials(make_uri, trials: int, seed: int, env: dict | None = None) -> N
         assert_all_or_nothing(store, videos)
         assert store.label_versions() == [VERSION]
         assert store.labels().num_rows == sum(video.num_frames for video in videos)
-        store.gc(older_than_s=0)
-        assert store.verify() == [] and store.info()["orphan_files"] == 0
+        gc(store, older_than_s=0)
+        assert verify(store) == [] and info(store)["orphan_files"] == 0
     assert interrupted >= trials // 2, f"only {interrupted}/{trials} kills landed mid-write"
 
 
@@ -101,4 +102,4 @@ def test_two_writers_different_videos(backend, tmp_path, request):
     assert store.videos() == sorted(video.video_id for video in videos)
     assert store.label_versions() == [VERSION]
     assert store.labels().num_rows == sum(video.num_frames for video in videos)
-    assert store.verify() == []
+    assert verify(store) == []

@@ -14,6 +14,7 @@ import pytest
 import storage
 from ghost_tasks.cli import main
 from ghost_tasks.errors import InputError
+from storage.maintenance import verify
 from tests.storage.synthetic import VERSION, SyntheticVideo, png, write_video
 
 VIDEO = SyntheticVideo("damaged", chunks=2, frames_per_chunk=6, height=24, width=32)
@@ -43,7 +44,7 @@ def test_a_flipped_byte_in_a_mask_is_caught_everywhere(store, tmp_path, capsys):
     frame = 0  # status ok, chunk 0
     shard = shard_of(store, "labels", 0)
     flip_byte_inside(shard, png(VIDEO.mask(frame)))
-    assert any(shard.name in problem and "checksum" in problem for problem in store.verify())
+    assert any(shard.name in problem and "checksum" in problem for problem in verify(store))
 
     reopened = storage.open_store(store.uri)  # a fresh reader: nothing cached from before
     dataset = reopened.torch_dataset(VERSION)

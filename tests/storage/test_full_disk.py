@@ -15,6 +15,7 @@ import pytest
 import storage
 from ghost_tasks.errors import StorageFull
 from storage.names import TEMP_TAG
+from storage.maintenance import gc, info, verify
 from tests.storage.synthetic import VERSION, SyntheticVideo, write_video
 
 # 320x240 random frames: ~230 KB each as PNG, so a 1 MiB disk fills within the first chunk.
@@ -39,16 +40,16 @@ def test_a_full_store_disk_says_where_and_how_much_and_a_rerun_completes(small_d
     store = storage.open_store(str(small_disk / "store"))
     with pytest.raises(StorageFull, match=rf"no space left on the disk of {small_disk}.*needs [0-9,]+ bytes, [0-9,]+ free"):
         write_video(store, VIDEO)
-    assert store.verify() == []
+    assert verify(store) == []
     assert not [entry.path for entry in store.backend.list_files() if TEMP_TAG in entry.path]  # no half-written file
     assert store.videos() == []  # nothing committed
 
     grow(small_disk, "64m")
     write_video(store, VIDEO)
-    assert store.verify() == []
+    assert verify(store) == []
     assert store.labels(VERSION)["frame_index"].to_pylist() == list(range(VIDEO.num_frames))
-    store.gc(older_than_s=0)
-    assert store.verify() == [] and store.info()["orphan_files"] == 0
+    gc(store, older_than_s=0)
+    assert verify(store) == [] and info(store)["orphan_files"] == 0
 
 
 def test_a_full_scratch_disk_is_refused_before_sfm(small_disk, tmp_path, monkeypatch):

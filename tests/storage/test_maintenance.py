@@ -9,6 +9,8 @@ import pytest
 
 import storage
 from ghost_tasks.cli import main as ghost
+from storage.schema import LabelRow
+from storage.maintenance import gc, info, verify
 from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, label_rows, png, write_video
 
 
@@ -19,7 +21,7 @@ def committed_store(path):
 
 
 def test_verify_clean_store(tmp_path):
-    assert committed_store(tmp_path / "store").verify() == []
+    assert verify(committed_store(tmp_path / "store")) == []
 
 
 @pytest.mark.parametrize("damage", ["delete", "truncate", "flip"])
@@ -35,7 +37,7 @@ def test_verify_finds_damaged_shards(tmp_path, damage):
     else:  # same size, one byte changed inside a PNG: only the checksum can tell
         middle = len(data) // 2
         shard.write_bytes(data[:middle] + bytes([data[middle] ^ 1]) + data[middle + 1 :])
-    problems = storage.open_store(root).verify()
+    problems = verify(storage.open_store(root))
     assert problems and all(shard.name in problem for problem in problems)
     expected = {"delete": "missing", "truncate": "bytes", "flip": "checksum"}[damage]
     assert any(expected in problem for problem in problems)
@@ -50,15 +52,15 @@ def test_gc_removes_orphans_and_temps_only(tmp_path):
     video = SyntheticVideo("crashed")
     orphan_frames = store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))
     orphan_labels = store.write_label_chunk(SyntheticVideo("a").video_id, VERSION, 7, label_rows(video, 0),
-                                            {"7": {"cameras.bin": b"x"}})
+                                            {7: {"cameras.bin": b"x"}})
     temp = root / "manifests" / "frames" / f"{video.video_id}.json.tmp-123-abcd"
     temp.write_bytes(b"{half")
-    assert store.gc() == [], "young files may belong to a live writer"
-    removed = store.gc(older_than_s=0)
+    assert gc(store) == [], "young files may belong to a live writer"
+    removed = gc(store, older_than_s=0)
     assert len(removed) == 4  # frames shard, labels shard, models shard, temp manifest
     assert orphan_frames in removed and orphan_labels in removed
     assert sorted(p for p in root.rglob("*") if p.is_file()) == before
-    assert store.verify() == []
+    assert verify(store) == []
     assert storage.open_store(root).labels().num_rows == SyntheticVideo("a").num_frames
 
 
@@ -70,7 +72,7 @@ def test_gc_age_threshold(tmp_path):
     path = orphan[len("file://") :]
     old = time.time() - 7200
     os.utime(path, (old, old))
-    assert store.gc(older_than_s=3600) == [orphan]
+    assert gc(store, older_than_s=3600) == [orphan]
 
 
 def test_cli_info_verify_gc(tmp_path, capsys, monkeypatch):
@@ -95,10 +97,10 @@ def test_info_yield_counts_only_frames_with_a_future(tmp_path):
     store.commit_frames(video_id, {"num_frames": 5}, [store.write_frame_chunk(video_id, 0, rows)])
     statuses = ["ok", "ok", "null", "no_future", "no_future"]
     labels = [
-        {"frame_index": i, "timestamp_s": i / 10, "status": status, "reason": "", "camera_height": None, "model_id": None, "mask_png": None}
+        LabelRow(frame_index=i, timestamp_s=i / 10, status=status)
         for i, status in enumerate(statuses)
     ]
     shard = store.write_label_chunk(video_id, VERSION, 0, labels, {})
     store.commit_labels(video_id, VERSION, {}, {}, [shard])
-    (version,) = store.info()["label_versions"]
+    (version,) = info(store)["label_versions"]
     assert version["yield"] == pytest.approx(2 / 3)

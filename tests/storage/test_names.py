@@ -10,6 +10,7 @@ import pytest
 import storage
 from ghost_tasks.errors import InputError
 from storage.names import VIDEO_ID_RE
+from storage.schema import LabelRow
 from tests.storage.synthetic import SyntheticVideo, frame_rows
 
 DIGEST = hashlib.sha256(b"content").hexdigest()
@@ -87,5 +88,5 @@ def test_bad_label_version_and_chunk_index(tmp_path):
         with pytest.raises(InputError):
             store.write_frame_chunk(video.video_id, chunk, frame_rows(video, 0))
     with pytest.raises(InputError, match="invalid model"):
-        store.write_label_chunk(video.video_id, "v1", 0, [{"frame_index": 0, "timestamp_s": 0, "status": "ok"}],
+        store.write_label_chunk(video.video_id, "v1", 0, [LabelRow(0, 0.0, "ok")],
                                 {"../m": {"cameras.bin": b""}})

@@ -12,6 +12,8 @@ import pytest
 
 import storage
 from ghost_tasks.errors import InputError
+from storage.maintenance import export
+from storage.names import model_name
 from tests.storage.synthetic import CONFIG, VERSION, SyntheticVideo, frame_rows, label_rows, png, write_video
 
 
@@ -74,18 +76,18 @@ def test_labels_round_trip(store, tmp_path):
     assert store.read_mask(video.video_id, VERSION, 3) is None
     assert store.label_summary(video.video_id, VERSION)["frames"] == video.num_frames
     models = store.models(video.video_id, VERSION)
-    assert sorted(models) == ["0", "1", "2"]
-    assert models["1"]["images.bin"] == b"images.bin:1"
+    assert sorted(models) == [model_name(chunk, chunk) for chunk in range(3)]
+    assert models[model_name(1, 1)]["images.bin"] == b"images.bin:1"
 
     out = tmp_path / "export"
-    written = store.export(out)
+    written = export(store, out)
     masks = sorted(p.name for p in (out / video.video_id / "masks").iterdir())
     assert masks == [f"{i:06d}.png" for i in range(video.num_frames) if video.status(i) == "ok"]
     with open(out / video.video_id / "frames.csv") as handle:
         exported = list(csv.DictReader(handle))
     assert list(exported[0]) == ["frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id"]
     assert len(exported) == video.num_frames and exported[3]["camera_height"] == ""
-    assert (out / video.video_id / "models" / "2" / "points3D.bin").read_bytes() == b"points3D.bin:2"
+    assert (out / video.video_id / "models" / model_name(2, 2) / "points3D.bin").read_bytes() == b"points3D.bin:2"
     assert len(written) == sum(1 for p in out.rglob("*") if p.is_file())
 
 

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import storage
+from storage.maintenance import gc, verify
 from tests.storage.conftest import BUCKET, s3_options
 from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, label_rows, write_video
 
@@ -39,7 +41,7 @@ def test_racing_commits_of_one_video_keep_the_first(s3_endpoint):
     reader = storage.open_store(uri, s3_options(s3_endpoint))
     assert reader.video_meta(video.video_id)["writer"] == 1
     assert reader.frames(video.video_id).num_rows == video.num_frames
-    assert reader.verify() == []
+    assert verify(reader) == []
 
 
 def test_s3_gc_and_labels(s3_endpoint):
@@ -47,8 +49,8 @@ def test_s3_gc_and_labels(s3_endpoint):
     video = SyntheticVideo("s3")
     write_video(store, video)
     orphan = store.write_label_chunk(video.video_id, VERSION, 9, label_rows(video, 0), {})
-    assert store.gc(older_than_s=0) == [orphan]
-    assert store.verify() == []
+    assert gc(store, older_than_s=0) == [orphan]
+    assert verify(store) == []
     manifest = json.loads(store.backend.get(f"manifests/labels/{VERSION}/{video.video_id}.json"))
     assert [shard["chunk_index"] for shard in manifest["shards"]] == [0, 1, 2]
 
@@ -68,7 +70,7 @@ def _commit_after_barrier(uri: str, options: dict, writer: int, barrier, results
     store = storage.open_store(uri, options)
     video = SyntheticVideo("barrier", chunks=2)
     frames = [store.write_frame_chunk(video.video_id, c, frame_rows(video, c)) for c in range(2)]
-    labels = [store.write_label_chunk(video.video_id, VERSION, c, [{**row, "extra": {"writer": writer}} for row in label_rows(video, c)])
+    labels = [store.write_label_chunk(video.video_id, VERSION, c, [replace(row, extra={"writer": writer}) for row in label_rows(video, c)])
               for c in range(2)]
     barrier.wait(timeout=60)
     store.commit_frames(video.video_id, {"writer": writer}, frames)
@@ -98,7 +100,7 @@ def test_two_processes_racing_one_commit_exactly_one_wins(s3_endpoint):
     rows = reader.label_rows(video.video_id, VERSION)
     assert rows["frame_index"].to_pylist() == list(range(video.num_frames))
     assert {json.loads(extra)["writer"] for extra in rows["extra"].to_pylist()} == {winner}  # whole, never mixed
-    assert reader.verify() == []
+    assert verify(reader) == []
 
 
 def test_injected_s3_faults_are_retried_and_nothing_is_lost(s3_endpoint):
@@ -110,8 +112,8 @@ def test_injected_s3_faults_are_retried_and_nothing_is_lost(s3_endpoint):
         store = storage.open_store(f"s3://{BUCKET}/flaky/store", s3_options(proxy.endpoint))
         for video in videos:
             write_video(store, video)
-        assert store.verify() == []
+        assert verify(store) == []
     assert all(count > 0 for count in proxy.injected.values()), proxy.injected
     reader = storage.open_store(f"s3://{BUCKET}/flaky/store", s3_options(s3_endpoint))
-    assert reader.verify() == []
+    assert verify(reader) == []
     assert reader.labels(VERSION)["frame_index"].to_pylist() == [i for video in videos for i in range(video.num_frames)]
