@@ -147,12 +147,3 @@ def max_valid_radius(camera: Camera) -> float:
     if decreasing.size == 0:
         return MAX_NORMALIZED_RADIUS
     return float(radii[max(int(decreasing[0]), 1)])
-
-
-def parse_intrinsics(model: str, text: str, width: int, height: int) -> Camera:
-    """Camera from a user's comma-separated parameter list (`--intrinsics fx,fy,cx,cy`)."""
-    try:
-        params = tuple(float(value) for value in text.split(","))
-    except ValueError:
-        raise GhostError(f"--intrinsics must be comma-separated numbers, got {text!r}") from None
-    return Camera(model, width, height, params)

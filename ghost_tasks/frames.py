@@ -19,6 +19,7 @@ from ghost_tasks.errors import InputError
 
 logger = logging.getLogger(__name__)
 
+# Files `ghost predict` treats as videos (labeling opens any file OpenCV decodes).
 VIDEO_SUFFIXES = (".mp4", ".mov", ".mkv", ".avi", ".webm", ".m4v")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 # A video that decodes fewer than this share of its declared frames is truncated.

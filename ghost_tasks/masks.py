@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ghost_tasks import geometry
+from ghost_tasks.camera import Camera
 from ghost_tasks.config import MaskConfig
 from ghost_tasks.sfm import SparseModel
 
@@ -69,13 +70,31 @@ def render_trajectory_mask(
     """Binary mask (0/255, frame size) of the ribbon under the future track."""
     down = track.rotation[1, :]  # the current camera's down axis in world coordinates
     ground = geometry.ground_track(track.centers, down, camera_height)
+    return draw_ribbon(track.rotation, track.translation, ground, down, model.camera, camera_height, config)
+
+
+def draw_ribbon(
+    rotation: np.ndarray,
+    translation: np.ndarray,
+    ground: np.ndarray,
+    down: np.ndarray,
+    camera: Camera,
+    camera_height: float,
+    config: MaskConfig,
+) -> np.ndarray:
+    """0/255 mask of a ground ribbon along `ground` (world), seen from pose (R, t) through `camera`.
+
+    The one drawing code of labels, synthetic truth and OpenLaneV2 ground truth: width,
+    near plane and resampling step all scale with the camera height as `config` says
+    (paper: 1.5 x camera height wide), so the three differ only in poses and heights.
+    """
     return geometry.rasterize_ribbon(
-        track.rotation,
-        track.translation,
+        rotation,
+        translation,
         ground,
         down,
         half_width=0.5 * config.width_factor * camera_height,
-        camera=model.camera,
+        camera=camera,
         near=config.near_fraction * camera_height,
         max_step=config.step_fraction * camera_height,
     )

@@ -2,7 +2,8 @@
 
 `overlay_preview` makes the small JPEGs a labeling run's report embeds as data URIs (the
 Prefect UI cannot open files on the worker's disk or in a private bucket); `overlay_red` is
-the blend it shares with `ghost predict --overlay`.
+the blend it shares with `ghost predict --overlay`. `blend` is the one blending rule, also
+used by the evaluation report's overlays (with their own alpha).
 """
 
 from __future__ import annotations
@@ -39,13 +40,23 @@ def overlay_preview(frame_png: bytes, mask_png: bytes, width: int) -> bytes:
     return encoded.tobytes()
 
 
-def overlay_red(frame: np.ndarray, prob: np.ndarray) -> np.ndarray:
-    """RGB frame with pure red blended in where the path is likely (alpha = OVERLAY_ALPHA * p)."""
+def overlay_red(frame: np.ndarray, prob: np.ndarray, alpha: float = OVERLAY_ALPHA) -> np.ndarray:
+    """RGB frame with pure red blended in where the path is likely (weight alpha x p)."""
     import numpy as np
 
-    alpha = (OVERLAY_ALPHA * prob)[..., None]
-    red = np.array((255, 0, 0), dtype=np.float32)
-    return np.round(frame * (1 - alpha) + red * alpha).astype(np.uint8)
+    return blend(frame, np.array((255, 0, 0), dtype=np.float32), prob, alpha)
+
+
+def blend(image: np.ndarray, layer: np.ndarray, coverage: np.ndarray, alpha: float) -> np.ndarray:
+    """uint8 `image` x (1 - w) + `layer` x w per pixel, w = alpha x coverage (HxW, 0..1).
+
+    `layer` is a colour (3,) or an image like `image`; alpha caps how much of the image a
+    fully covered pixel hides, so the photo always shows through.
+    """
+    import numpy as np
+
+    weight = (alpha * np.asarray(coverage, dtype=np.float32))[..., None]
+    return np.clip(np.round(image * (1 - weight) + layer * weight), 0, 255).astype(np.uint8)
 
 
 def _decode(data: bytes, flags: int, what: str) -> np.ndarray:

@@ -28,9 +28,7 @@ from ghost_tasks import geometry
 from ghost_tasks.camera import Camera, max_valid_radius
 from ghost_tasks.errors import GhostError
 from ghost_tasks.config import MaskConfig
-
-# Truth is drawn with the labels' ribbon settings, so only poses and heights differ.
-MASK_CONFIG = MaskConfig()
+from ghost_tasks.masks import draw_ribbon
 
 logger = logging.getLogger(__name__)
 
@@ -397,29 +395,21 @@ def truth_masks(
     camera: Camera,
     camera_height: float,
     horizon_frames: int,
+    masks: MaskConfig = MaskConfig(),
 ) -> Iterator[tuple[int, np.ndarray]]:
     """(frame, 0/255 mask) of the driven path for every frame with a full future.
 
     Frame i's path is its own centre and the next `horizon_frames` centres, each dropped by the
     camera height along its own camera's down axis, 1.5 x camera height wide (paper, Post
-    Processing). The synthetic and KITTI benchmarks both draw truth here, with the labels' code.
+    Processing). The synthetic and KITTI benchmarks both draw truth here, with the labels' code
+    and (by default) the labels' ribbon settings, so only poses and heights differ.
     """
     centers = geometry.camera_centers(rotations, translations)
     down = geometry.down_axes(rotations)
     for index in range(len(rotations) - horizon_frames):
         window = slice(index, index + horizon_frames + 1)
         track = geometry.ground_track(centers[window], down[window], camera_height)
-        mask = geometry.rasterize_ribbon(
-            rotations[index],
-            translations[index],
-            track,
-            down[window],
-            0.5 * MASK_CONFIG.width_factor * camera_height,
-            camera,
-            near=MASK_CONFIG.near_fraction * camera_height,
-            max_step=MASK_CONFIG.step_fraction * camera_height,
-        )
-        yield index, mask
+        yield index, draw_ribbon(rotations[index], translations[index], track, down[window], camera, camera_height, masks)
 
 
 # --------------------------------------------------------------------------- textures

@@ -1,6 +1,6 @@
 """OpenLaneV2 reachability ground truth: per frame, the lanes reachable in 5 s, as a mask.
 
-The mask is drawn by `geometry.rasterize_ribbon` with the labeling `MaskConfig`, so ground
+The mask is drawn by `masks.draw_ribbon` with the labeling `MaskConfig`, so ground
 truth and training labels share one projection and one width rule (1.5 x camera height).
 """
 
@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ghost_tasks import geometry
 from ghost_tasks.camera import Camera
 from ghost_tasks.config import MaskConfig
 from ghost_tasks.errors import InputError
@@ -24,6 +23,7 @@ from ghost_tasks.evaluate.reachability import (
     future_travel,
     reachable_lanes,
 )
+from ghost_tasks.masks import draw_ribbon
 
 log = logging.getLogger(__name__)
 
@@ -116,15 +116,6 @@ def render_mask(reachability: FrameReachability, camera: Camera, masks: MaskConf
     translation = -rotation @ frame.camera_translation
     mask = np.zeros((camera.height, camera.width), dtype=np.uint8)
     for lane in reachability.reached:
-        ribbon = geometry.rasterize_ribbon(
-            rotation,
-            translation,
-            lane.points,
-            EGO_DOWN,
-            half_width=0.5 * masks.width_factor * height,
-            camera=camera,
-            near=masks.near_fraction * height,
-            max_step=masks.step_fraction * height,
-        )
+        ribbon = draw_ribbon(rotation, translation, lane.points, EGO_DOWN, camera, height, masks)
         np.maximum(mask, ribbon, out=mask)
     return mask

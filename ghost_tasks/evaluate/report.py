@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from ghost_tasks.errors import InputError
+from ghost_tasks.overlays import blend
 
 log = logging.getLogger(__name__)
 
@@ -71,9 +72,8 @@ def overlay(example: Example) -> np.ndarray:
     red = example.probabilities.astype(np.float32) / 255.0
     green = (example.ground_truth > 0).astype(np.float32)
     layer = np.stack([red, green, np.zeros_like(red)], axis=-1) * 255.0
-    weight = OVERLAY_ALPHA * np.maximum(red, green)[..., None]
-    blended = base * (1.0 - weight) + layer * weight
-    return cv2.cvtColor(np.clip(blended, 0, 255).astype(np.uint8), cv2.COLOR_RGB2BGR)
+    blended = blend(base, layer, np.maximum(red, green), alpha=OVERLAY_ALPHA)
+    return cv2.cvtColor(blended, cv2.COLOR_RGB2BGR)
 
 
 def write_overlays(report_dir: Path, best: Sequence[Example], worst: Sequence[Example]) -> list[Path]:

@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
+from ghost_tasks.frames import IMAGE_SUFFIXES as FRAME_SUFFIXES
+from ghost_tasks.frames import VIDEO_SUFFIXES
 from ghost_tasks.overlays import overlay_red
 from ghost_tasks.train.checkpoint import load_checkpoint
 from ghost_tasks.train.config import TrainConfig
@@ -26,8 +28,8 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp"}
-VIDEO_SUFFIXES = {".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v"}
+# Single images to predict on: what labeling reads, and .webp (phone screenshots, web images).
+IMAGE_SUFFIXES = (*FRAME_SUFFIXES, ".webp")
 
 
 def load_model(checkpoint_path: str | Path, device: str = "auto") -> tuple[torch.nn.Module, tuple[int, int], torch.device]:
