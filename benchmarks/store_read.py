@@ -71,7 +71,8 @@ def fill_store(uri: str, options: dict, samples: list[tuple[bytes, bytes]], chun
         frame_uris.append(store.write_frame_chunk(video_id, start // chunk, [
             {"frame_index": i, "timestamp_s": i / 10, "image": samples[i][0]} for i in indices]))
         label_uris.append(store.write_label_chunk(video_id, VERSION, start // chunk, [
-            LabelRow(frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0, mask=_mask(samples[i][1]))
+            LabelRow(frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0,
+                     mask=_mask(samples[i][1]))
             for i in indices], {}))
     store.commit_frames(video_id, {"fps": 10}, frame_uris)
     store.commit_labels(video_id, VERSION, {"bench": True}, {}, label_uris)

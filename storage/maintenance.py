@@ -25,10 +25,10 @@ DATA_TREES = ("frames/", "labels/", "models/")
 
 def _committed(store: "Store") -> list[tuple[str, dict]]:
     """(manifest path, manifest) for every committed frames and labels manifest."""
-    found = [(Layout.frames_manifest(video_id), store.frames_manifest(video_id)) for video_id in store.videos()]
+    found = [(Layout.frames_manifest(video), store.frames_manifest(video)) for video in store.videos()]
     for version in store.label_versions(complete_only=False):
-        for video_id in sorted(store.labelled_videos(version)):
-            found.append((Layout.labels_manifest(video_id, version), store.labels_manifest(video_id, version)))
+        for video in sorted(store.labelled_videos(version)):
+            found.append((Layout.labels_manifest(video, version), store.labels_manifest(video, version)))
     return found
 
 

@@ -226,7 +226,8 @@ def encode_labels(
             raise InputError(f"{what}: frame {index} extra is not JSON: {error}") from None
         mask = None
         if row.mask is not None:
-            mask = {"bytes": encode_mask(row.mask, f"{what}: mask {index}"), "path": f"{video_id}/{index:06d}.png"}
+            mask = {"bytes": encode_mask(row.mask, f"{what}: mask {index}"),
+                    "path": f"{video_id}/{index:06d}.png"}
         clean.append(
             {
                 "frame_index": index,

@@ -39,7 +39,14 @@ from storage.names import (
     resolve_store_uri,
     shard_name,
 )
-from storage.schema import HAS_MASK, LABEL_INDEX_COLUMNS, LABEL_ROW_COLUMNS, LABELS_TABLE_SCHEMA, MASK_COLUMN, LabelRow
+from storage.schema import (
+    HAS_MASK,
+    LABEL_INDEX_COLUMNS,
+    LABEL_ROW_COLUMNS,
+    LABELS_TABLE_SCHEMA,
+    MASK_COLUMN,
+    LabelRow,
+)
 from storage.shards import (
     ShardConfig,
     ShardFooter,

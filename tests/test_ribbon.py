@@ -47,7 +47,11 @@ def test_openlanev2_truth_draws_with_draw_ribbon(monkeypatch):
     from ghost_tasks.evaluate import ground_truth
 
     calls = []
-    monkeypatch.setattr(ground_truth, "draw_ribbon", lambda *args: calls.append(args) or np.zeros((2, 2), np.uint8))
+    def record(*args):
+        calls.append(args)
+        return np.zeros((2, 2), np.uint8)
+
+    monkeypatch.setattr(ground_truth, "draw_ribbon", record)
     frame = SimpleNamespace(camera_height=1.6, camera_rotation=np.eye(3), camera_translation=np.zeros(3),
                             split="val", segment="s", timestamp="0")
     lane = SimpleNamespace(points=np.zeros((2, 3)))

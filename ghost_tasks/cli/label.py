@@ -161,6 +161,7 @@ def run_export(args: argparse.Namespace) -> int:
     from storage import open_store
     from storage.maintenance import export
 
-    written = export(open_store(args.store), args.out, version=args.label_version, skip_damaged=args.skip_damaged)
+    store = open_store(args.store)
+    written = export(store, args.out, version=args.label_version, skip_damaged=args.skip_damaged)
     print(f"exported {len(written)} files to {args.out}")
     return 0

@@ -57,7 +57,8 @@ def write_synthetic_store(uri: str, videos: dict[str, int], size: tuple[int, int
         for i in range(count):
             image, mask = road_sample(i, seed, size)
             frames.append({"frame_index": i, "timestamp_s": i / 10, "image": png(image[..., ::-1])})
-            labels.append(LabelRow(frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0, mask=mask))
+            labels.append(LabelRow(frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0,
+                                   mask=mask))
         store.commit_frames(video_id, {"source": "synthetic"}, [store.write_frame_chunk(video_id, 0, frames)])
         chunk = store.write_label_chunk(video_id, version, 0, labels, model_files={})
         store.commit_labels(video_id, version, config={"synthetic": True}, summary={}, chunk_uris=[chunk])

@@ -87,7 +87,8 @@ def test_labels_round_trip(store, tmp_path):
         exported = list(csv.DictReader(handle))
     assert list(exported[0]) == ["frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id"]
     assert len(exported) == video.num_frames and exported[3]["camera_height"] == ""
-    assert (out / video.video_id / "models" / model_name(2, 2) / "points3D.bin").read_bytes() == b"points3D.bin:2"
+    model_dir = out / video.video_id / "models" / model_name(2, 2)
+    assert (model_dir / "points3D.bin").read_bytes() == b"points3D.bin:2"
     assert len(written) == sum(1 for p in out.rglob("*") if p.is_file())
 
 

@@ -70,7 +70,8 @@ def _commit_after_barrier(uri: str, options: dict, writer: int, barrier, results
     store = storage.open_store(uri, options)
     video = SyntheticVideo("barrier", chunks=2)
     frames = [store.write_frame_chunk(video.video_id, c, frame_rows(video, c)) for c in range(2)]
-    labels = [store.write_label_chunk(video.video_id, VERSION, c, [replace(row, extra={"writer": writer}) for row in label_rows(video, c)])
+    labels = [store.write_label_chunk(video.video_id, VERSION, c,
+                                      [replace(row, extra={"writer": writer}) for row in label_rows(video, c)])
               for c in range(2)]
     barrier.wait(timeout=60)
     store.commit_frames(video.video_id, {"writer": writer}, frames)

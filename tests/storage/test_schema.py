@@ -55,7 +55,8 @@ def test_rows_are_label_rows_and_the_keyframe_goes_to_extra():
     row = LabelRow(frame_index=0, timestamp_s=0.0, status="ok", keyframe=3, extra={"note": 1})
     assert row.extra_json() == {"keyframe": 3, "note": 1}
     with pytest.raises(InputError, match="LabelRow"):
-        encode_labels("v", VERSION, 0, [{"frame_index": 0, "timestamp_s": 0.0, "status": "ok"}], None, ShardConfig())
+        rows = [{"frame_index": 0, "timestamp_s": 0.0, "status": "ok"}]
+        encode_labels("v", VERSION, 0, rows, None, ShardConfig())
 
 
 def test_model_names_are_chunk_dash_model():
@@ -68,10 +69,12 @@ def test_model_names_are_chunk_dash_model():
 def test_store_info_and_labeling_qc_report_one_yield(tmp_path):
     store = storage.open_store(tmp_path / "store")
     video = SyntheticVideo("yield", chunks=1)
-    store.commit_frames(video.video_id, {}, [store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))])
+    frames = store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))
+    store.commit_frames(video.video_id, {}, [frames])
     statuses = ["ok", "ok", "null", "no_future", "stationary"]
     rows = [LabelRow(frame_index=i, timestamp_s=i / 10, status=status) for i, status in enumerate(statuses)]
-    store.commit_labels(video.video_id, VERSION, {}, {}, [store.write_label_chunk(video.video_id, VERSION, 0, rows)])
+    labels = store.write_label_chunk(video.video_id, VERSION, 0, rows)
+    store.commit_labels(video.video_id, VERSION, {}, {}, [labels])
     counts = {status: statuses.count(status) for status in set(statuses)}
     (version,) = info(store)["label_versions"]
     assert version["yield"] == summarize(counts, {}, [])["yield"] == pytest.approx(2 / 4)
