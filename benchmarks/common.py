@@ -32,7 +32,7 @@ RESULTS = ROOT / "benchmarks" / "results"
 def synthetic_clip(out: Path, **settings) -> Path:
     """A rendered clip folder (video.mp4, masks/<frame>.png truth); see `ghost synth`."""
     from ghost_tasks.synth import SynthConfig
-    from storage.synthetic import write_synthetic_clip
+    from ghost_tasks.synth import write_synthetic_clip
 
     return write_synthetic_clip(out, SynthConfig(**settings), progress=False)
 

@@ -124,7 +124,7 @@ def bench_kitti(frame_count: int, modes: list[str], sfm_overrides: dict) -> dict
 
 def bench_synthetic(sfm_overrides: dict, size: str, clips: list[str]) -> dict:
     from ghost_tasks.synth import SynthConfig
-    from storage.synthetic import write_synthetic_clip
+    from ghost_tasks.synth import write_synthetic_clip
 
     out = {}
     width, height = (int(value) for value in size.split("x"))

@@ -45,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_synth(args: argparse.Namespace) -> int:
     from ghost_tasks.synth import SynthConfig
-    from storage.synthetic import write_synthetic_clip
+    from ghost_tasks.synth import write_synthetic_clip
 
     from ghost_tasks.config import parse_size
 

@@ -33,7 +33,7 @@ THREADS = Execution(runner="threads", max_workers=2)
 
 def render_clip(out: Path, seed: int, turn: str, frames: int = CLIP_FRAMES) -> Path:
     from ghost_tasks.synth import SynthConfig
-    from storage.synthetic import write_synthetic_clip
+    from ghost_tasks.synth import write_synthetic_clip
 
     config = SynthConfig(frames=frames, width=CLIP_SIZE[0], height=CLIP_SIZE[1], seed=seed, turn=turn)
     return write_synthetic_clip(out, config, progress=False) / "video.mp4"

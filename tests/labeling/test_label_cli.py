@@ -17,7 +17,7 @@ from ghost_tasks.geometry import mask_iou
 @pytest.fixture(scope="module")
 def clip(tmp_path_factory) -> Path:
     from ghost_tasks.synth import SynthConfig
-    from storage.synthetic import write_synthetic_clip
+    from ghost_tasks.synth import write_synthetic_clip
 
     out = tmp_path_factory.mktemp("clip") / "drive"
     return write_synthetic_clip(out, SynthConfig(frames=90, width=480, height=270, turn="right", seed=3), progress=False)

@@ -21,7 +21,7 @@ UNIT_FRAMES = 60  # three units on a 170-frame clip
 
 def render(out: Path, frames: int, seed: int, turn: str) -> Path:
     from ghost_tasks.synth import SynthConfig
-    from storage.synthetic import write_synthetic_clip
+    from ghost_tasks.synth import write_synthetic_clip
 
     return write_synthetic_clip(out, SynthConfig(frames=frames, width=320, height=180, seed=seed, turn=turn), progress=False)
 

@@ -19,7 +19,10 @@ import cv2
 import numpy as np
 
 from ghost_tasks.errors import InputError
-from ghost_tasks.synth import SynthConfig, SynthTruth, plan_clip, render_clip, truth_masks
+from ghost_tasks.synth.config import SynthConfig, SynthTruth
+from ghost_tasks.synth.kinematics import plan_clip
+from ghost_tasks.synth.render import render_clip
+from ghost_tasks.synth.truth import truth_masks
 
 logger = logging.getLogger(__name__)
 
