@@ -12,7 +12,7 @@ import logging
 import math
 import os
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -33,24 +33,99 @@ LAST_CHECKPOINT = "last.pt"
 BEST_CHECKPOINT = "best.pt"
 
 
+@dataclass
+class _Run:
+    """One training run once set up: what the epochs read, and the running best validation loss."""
+
+    config: TrainConfig
+    device: torch.device
+    run_dir: Path
+    last_path: Path
+    best_path: Path
+    metrics_path: Path
+    data: Any  # TrainingData
+    model: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    shuffle: torch.Generator
+    train_loader: Any
+    val_loader: Any
+    start_epoch: int  # epochs already done (resumed), 0 for a new run
+    best_val: float
+    last_record: dict[str, Any]  # the latest metrics line
+
+
 def train(config: TrainConfig, progress: bool = False) -> TrainResult:
     """Train (or finetune with `init`, or continue with `resume`) and return where the results are."""
+    run = _set_up(config)
+    for epoch in range(run.start_epoch + 1, config.epochs + 1):
+        _run_epoch(run, epoch, progress)
+    if run.start_epoch >= config.epochs:
+        logger.info("%s already holds %d of %d epochs; nothing to do",
+                    run.run_dir, run.start_epoch, config.epochs)
+    return TrainResult(
+        run_dir=str(run.run_dir),
+        best_checkpoint=str(run.best_path),
+        last_checkpoint=str(run.last_path),
+        epochs_done=max(run.start_epoch, config.epochs),
+        metrics=run.last_record,
+        label_version=run.data.label_version,
+    )
+
+
+def _set_up(config: TrainConfig) -> _Run:
+    """Check the config, open the data, build (or restore) the model and optimizer, make loaders."""
     import torch
 
     _check_config(config)
     device = resolve_device(config.device)
     run_dir = Path(config.run_dir)
-    last_path, best_path, metrics_path = (run_dir / n for n in (LAST_CHECKPOINT, BEST_CHECKPOINT, METRICS_FILE))
-
+    last_path, best_path, metrics_path = (
+        run_dir / name for name in (LAST_CHECKPOINT, BEST_CHECKPOINT, METRICS_FILE)
+    )
     resumed = _resume_state(config, last_path, metrics_path)
     run_dir.mkdir(parents=True, exist_ok=True)
     # A resumed run keeps the label version it started on, not one labeled since.
     version = config.label_version or (resumed or {}).get("label_version")
-    data = open_training_data(_open_store(config.store), version, config.size, config.val_fraction, config.skip_damaged)
+    store = _open_store(config.store)
+    data = open_training_data(store, version, config.size, config.val_fraction, config.skip_damaged)
 
     cuda = device.type == "cuda"
     if cuda:
-        torch.backends.cudnn.benchmark = True  # one input size for the whole run: pick the fastest kernels once
+        # One input size for the whole run: pick the fastest kernels once.
+        torch.backends.cudnn.benchmark = True
+    model, optimizer = _model_and_optimizer(config, device, resumed)
+    start_epoch, best_val = 0, math.inf
+    if resumed:
+        start_epoch, best_val = int(resumed["epoch"]), float(resumed["best_val_loss"])
+        logger.info("resuming %s after epoch %d", last_path, start_epoch)
+
+    workers = config.workers if config.workers is not None else default_workers(cuda)
+    shuffle = torch.Generator()
+    return _Run(
+        config=config,
+        device=device,
+        run_dir=run_dir,
+        last_path=last_path,
+        best_path=best_path,
+        metrics_path=metrics_path,
+        data=data,
+        model=model,
+        optimizer=optimizer,
+        shuffle=shuffle,
+        train_loader=make_loader(data.train, config.batch_size, workers, cuda, shuffle=shuffle),
+        val_loader=make_loader(data.val, config.batch_size, workers, cuda),
+        start_epoch=start_epoch,
+        best_val=best_val,
+        last_record=_last_record(metrics_path) if resumed else {},
+    )
+
+
+def _model_and_optimizer(
+    config: TrainConfig, device: torch.device, resumed: dict[str, Any] | None
+) -> tuple[torch.nn.Module, torch.optim.Optimizer]:
+    """The network on `device` and its Adam: new, initialised from `init`, or restored to resume."""
+    import torch
+
     # Finetuning and resuming overwrite every weight, so ImageNet weights would be looked up for nothing.
     model_config = replace(config.model, pretrained=config.model.pretrained and not (resumed or config.init))
     model = build_model(model_config)
@@ -59,67 +134,54 @@ def train(config: TrainConfig, progress: bool = False) -> TrainResult:
         _check_same_model(init, config, config.init)
         model.load_state_dict(init["model"])
         logger.info("initialised from %s (epoch %s)", config.init, init.get("epoch"))
+    cuda = device.type == "cuda"
     model.to(device, memory_format=torch.channels_last if cuda else torch.contiguous_format)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    start_epoch, best_val = 0, math.inf
     if resumed:
         model.load_state_dict(resumed["model"])
         optimizer.load_state_dict(resumed["optimizer"])
         for group in optimizer.param_groups:
             group["lr"] = config.lr
-        start_epoch, best_val = int(resumed["epoch"]), float(resumed["best_val_loss"])
-        logger.info("resuming %s after epoch %d", last_path, start_epoch)
+    return model, optimizer
 
-    workers = config.workers if config.workers is not None else default_workers(cuda)
-    shuffle = torch.Generator()
-    train_loader = make_loader(data.train, config.batch_size, workers, cuda, shuffle=shuffle)
-    val_loader = make_loader(data.val, config.batch_size, workers, cuda)
-    last_record: dict[str, Any] = _last_record(metrics_path) if resumed else {}
 
-    for epoch in range(start_epoch + 1, config.epochs + 1):
-        torch.manual_seed(config.seed * 100_003 + epoch)  # jitter: reproducible, and new each epoch
-        shuffle.manual_seed(config.seed * 100_003 + epoch)
-        stats = _train_epoch(model, optimizer, train_loader, device, config, epoch, progress)
-        val_loss, val_iou = evaluate(model, val_loader, device, config.loss, config.max_steps)
-        last_record = {
-            "epoch": epoch,
-            **stats,
-            "val_loss": val_loss,
-            "val_soft_iou": val_iou,
-            "val_is_train": data.split.val_is_train,
-            "lr": config.lr,
-            "label_version": data.label_version,
-        }
-        logger.info(
-            "epoch %d/%d: train_loss %.4f val_loss %.4f val_soft_iou %.4f %.1f images/s",
-            epoch, config.epochs, stats["train_loss"], val_loss, val_iou, stats["images_per_s"],
-        )
-        best_val = min(best_val, val_loss)
-        content = {
-            "model": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()},
-            "optimizer": optimizer.state_dict(),
-            "epoch": epoch,
-            "best_val_loss": best_val,
-            "label_version": data.label_version,
-            "config": config.to_dict(),
-        }
-        # Metrics first: a crash before the checkpoint redoes the epoch, and resume drops its line.
-        with open(metrics_path, "a", encoding="utf-8") as f:
-            f.write(json.dumps(last_record) + "\n")
-        save_checkpoint(last_path, **content)
-        if val_loss <= best_val or not best_path.exists():
-            copy_checkpoint(last_path, best_path)  # last.pt is replaced, not rewritten, so the link holds
+def _run_epoch(run: _Run, epoch: int, progress: bool) -> None:
+    """Train one epoch, validate, and record it: a metrics line, last.pt, and best.pt when best."""
+    import torch
 
-    if start_epoch >= config.epochs:
-        logger.info("%s already holds %d of %d epochs; nothing to do", run_dir, start_epoch, config.epochs)
-    return TrainResult(
-        run_dir=str(run_dir),
-        best_checkpoint=str(best_path),
-        last_checkpoint=str(last_path),
-        epochs_done=max(start_epoch, config.epochs),
-        metrics=last_record,
-        label_version=data.label_version,
+    config = run.config
+    torch.manual_seed(config.seed * 100_003 + epoch)  # jitter: reproducible, and new each epoch
+    run.shuffle.manual_seed(config.seed * 100_003 + epoch)
+    stats = _train_epoch(run.model, run.optimizer, run.train_loader, run.device, config, epoch, progress)
+    val_loss, val_iou = evaluate(run.model, run.val_loader, run.device, config.loss, config.max_steps)
+    run.last_record = {
+        "epoch": epoch,
+        **stats,
+        "val_loss": val_loss,
+        "val_soft_iou": val_iou,
+        "val_is_train": run.data.split.val_is_train,
+        "lr": config.lr,
+        "label_version": run.data.label_version,
+    }
+    logger.info(
+        "epoch %d/%d: train_loss %.4f val_loss %.4f val_soft_iou %.4f %.1f images/s",
+        epoch, config.epochs, stats["train_loss"], val_loss, val_iou, stats["images_per_s"],
     )
+    run.best_val = min(run.best_val, val_loss)
+    content = {
+        "model": {k: v.detach().cpu().contiguous() for k, v in run.model.state_dict().items()},
+        "optimizer": run.optimizer.state_dict(),
+        "epoch": epoch,
+        "best_val_loss": run.best_val,
+        "label_version": run.data.label_version,
+        "config": config.to_dict(),
+    }
+    # Metrics first: a crash before the checkpoint redoes the epoch, and resume drops its line.
+    with open(run.metrics_path, "a", encoding="utf-8") as f:
+        f.write(json.dumps(run.last_record) + "\n")
+    save_checkpoint(run.last_path, **content)
+    if val_loss <= run.best_val or not run.best_path.exists():
+        copy_checkpoint(run.last_path, run.best_path)  # last.pt is replaced, not rewritten, so the link holds
 
 
 def resolve_device(name: str) -> torch.device:
