@@ -12,9 +12,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("ghost_cli", "flows", "ghost_tasks", "storage")  # top to bottom
-# Part of issue 13 moves storage/synthetic.py out of storage; until then it renders clips with
-# the step module (the one known upward import, named here so no other can slip in).
-KNOWN_UPWARD = {("storage/synthetic.py", "ghost_tasks.synth")}
 
 
 def imported_modules(path: Path) -> set[str]:
@@ -33,7 +30,7 @@ def upward_imports(package: str) -> list[str]:
     for path in sorted((ROOT / package).rglob("*.py")):
         name = path.relative_to(ROOT).as_posix()
         for module in sorted(imported_modules(path)):
-            if module.split(".")[0] in above and (name, module) not in KNOWN_UPWARD:
+            if module.split(".")[0] in above:
                 found.append(f"{name} imports {module}")
     return found
 
