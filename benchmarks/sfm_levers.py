@@ -59,10 +59,15 @@ def extract_and_match(database: Path, images: Path, names: list[str], first_octa
     return {"extract_s": extract_s, "match_s": time.perf_counter() - started}
 
 
-def mapping(database: Path, images: Path, out: Path, threads: int, ba_ratio: float | None, relaxed: bool) -> tuple[dict, dict]:
+def mapping(database: Path, images: Path, out: Path, threads: int, ba_ratio: float | None, relaxed: bool,
+            extra: dict | None = None) -> tuple[dict, dict]:
+    """`extra`: more options by dotted name on IncrementalPipelineOptions, e.g. "mapper.num_threads"."""
     import pycolmap
 
     options = pycolmap.IncrementalPipelineOptions()
+    for name, value in (extra or {}).items():
+        owner, _, leaf = name.rpartition(".")
+        setattr(getattr(options, owner) if owner else options, leaf, value)
     options.num_threads = threads
     options.min_model_size = 20
     if ba_ratio is not None:
@@ -84,6 +89,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--variants", default="", help="comma-separated mapping variants to run (default: all)")
+    parser.add_argument("--skip-bare", action="store_true", help="leave out the bare recipe's own extraction and mapping")
     parser.add_argument("--json", type=Path, default=RESULTS / "sfm_levers.json")
     args = parser.parse_args()
     import pycolmap
@@ -99,24 +106,35 @@ def main() -> None:
         images = work / "frames"
         names = decode(clip, images)
         bare_db, fast_db = work / "bare.db", work / "fast.db"
-        results["bare_features"] = extract_and_match(bare_db, images, names, first_octave=-1, quadratic=True, threads=args.threads)
-        results["bare_map"], _ = mapping(bare_db, images, work / "bare", args.threads, None, relaxed=False)
+        if not args.skip_bare:
+            results["bare_features"] = extract_and_match(bare_db, images, names, first_octave=-1, quadratic=True,
+                                                         threads=args.threads)
+            results["bare_map"], _ = mapping(bare_db, images, work / "bare", args.threads, None, relaxed=False)
         results["octave0_features"] = extract_and_match(fast_db, images, names, first_octave=0, quadratic=False, threads=args.threads)
-        variants = {"default": (None, False), "ba_ratio_1.4": (1.4, False), "ba_ratio_1.4_relaxed_init": (1.4, True),
-                    "ba_ratio_2.5_relaxed_init": (2.5, True)}
+        # Global BA: COLMAP 4 can leave out points whose frames are already covered by others.
+        prune = {"mapper.ba_global_ignore_redundant_points3D": True}
+        variants = {"default": (None, False, {}), "ba_ratio_1.4": (1.4, False, {}),
+                    "ba_ratio_1.4_relaxed_init": (1.4, True, {}), "ba_ratio_2.5_relaxed_init": (2.5, True, {}),
+                    "ba_ratio_1.4_relaxed_init_prune_redundant": (1.4, True, prune),
+                    "ba_ratio_1.4_relaxed_init_global_iter_20": (1.4, True, {"ba_global_max_num_iterations": 20}),
+                    "ba_ratio_1.4_relaxed_init_local_images_4": (1.4, True, {"mapper.ba_local_num_images": 4})}
+        if args.variants:
+            variants = {name: variants[name] for name in args.variants.split(",")}
         mapped = {}
-        for name, (ratio, relaxed) in variants.items():
-            results[f"map_{name}"], mapped[name] = mapping(fast_db, images, work / name, args.threads, ratio, relaxed)
+        for name, (ratio, relaxed, extra) in variants.items():
+            results[f"map_{name}"], mapped[name] = mapping(fast_db, images, work / name, args.threads, ratio, relaxed,
+                                                           extra)
             print(name, json.dumps(results[f"map_{name}"]), flush=True)
         from ghost_tasks.sfm import _Attempt
 
-        chosen = mapped["ba_ratio_1.4"]
+        chosen = mapped.get("ba_ratio_1.4") or next(iter(mapped.values()))
         attempt = _Attempt(chosen, max(rec.num_reg_images() for rec in chosen.values()), 0.0, ())
         started = time.perf_counter()
         refit = _refit(attempt, "SIMPLE_RADIAL_FISHEYE")
         results["fisheye_refit"] = {"seconds": time.perf_counter() - started, "reprojection_px": refit.reprojection_error}
     for key in ("bare_features", "bare_map", "octave0_features", "fisheye_refit"):
-        print(key, json.dumps(results[key], default=str))
+        if key in results:
+            print(key, json.dumps(results[key], default=str))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, indent=2, default=str))
     print(f"wrote {args.json}")

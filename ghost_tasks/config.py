@@ -102,6 +102,13 @@ class SfmConfig:
     # 20.8 vs 29.1 s with the same focal (320.9 vs 321.0 px, truth 320; docs/labeling.md).
     ba_global_frames_ratio: float = 1.4
     ba_global_points_ratio: float = 1.4
+    # Mapping cost per frame grew with the unit (0.095 s at 150 frames, 0.18 s at 360): global
+    # BA over long forward-motion tracks. On the same 360 frames (benchmarks/sfm_levers.py
+    # --frames 360) leaving out points whose frames other points already cover mapped in 50.9 vs
+    # 63.9 s, and 20 global BA iterations (COLMAP: 50) in 46.6 s, focal 317.7/317.6 vs 316.0 px
+    # (truth 320); local BA over 4 frames instead of 6 was slower (66.7 s).
+    ba_global_ignore_redundant_points: bool = True
+    ba_global_max_iterations: int = 20
     num_threads: int = field(default_factory=lambda: os.cpu_count() or 1)
     device: str = "auto"  # auto | cpu | cuda (pycolmap-cuda12 when installed)
     random_seed: int = 0  # deterministic RANSAC and mapper

@@ -421,6 +421,8 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
         options.mapper.random_seed = config.random_seed
         options.ba_global_frames_ratio = config.ba_global_frames_ratio
         options.ba_global_points_ratio = config.ba_global_points_ratio
+        options.ba_global_max_num_iterations = config.ba_global_max_iterations
+        options.mapper.ba_global_ignore_redundant_points3D = config.ba_global_ignore_redundant_points
         if relaxed:
             options.mapper.init_min_tri_angle = config.relaxed_init_min_tri_angle
             options.mapper.init_max_forward_motion = config.relaxed_init_max_forward_motion
