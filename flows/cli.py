@@ -75,7 +75,8 @@ def register(subparsers) -> None:
         parser.set_defaults(flow_command=name)
     for name in ("train", "evaluate"):
         parser = subparsers.add_parser(name, help=f"run the {name} flow", description=f"run the {name} flow")
-        parser.add_argument("config", help="the flow's config as JSON (TrainConfig / EvalConfig fields) or @file.json")
+        parser.add_argument("config", help="the flow's config as JSON (TrainConfig / EvalConfig fields, or "
+                            "MaskEvalConfig fields with truth_dir) or @file.json")
         parser.set_defaults(flow_command=name)
 
 
@@ -87,7 +88,11 @@ def run(args: argparse.Namespace) -> int:
         import importlib
 
         flow_function = getattr(importlib.import_module(f"flows.{args.flow_command}"), args.flow_command)
-        print(json.dumps(flow_function(_config_json(args.config)), indent=2, default=str))
+        config = _config_json(args.config)
+        # A MaskEvalConfig (it names a truth folder) goes to the evaluate flow's `truth` parameter.
+        result = flow_function(truth=config) if args.flow_command == "evaluate" and "truth_dir" in config \
+            else flow_function(config)
+        print(json.dumps(result, indent=2, default=str))
         return 0
     labeling, execution = _model_from(args, LabelSettings), _model_from(args, Execution)
     labeling.to_config()  # bad flags fail here, in one line, before any run starts

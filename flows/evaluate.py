@@ -1,6 +1,8 @@
-"""The `evaluate` flow: Soft IoU on OpenLaneV2 (ghost_tasks.evaluate.evaluate) as one task.
+"""The `evaluate` flow: Soft IoU on OpenLaneV2 (`config`) or against truth masks (`truth`), one task.
 
-The parameter is EvalConfig itself: a predictions folder or a checkpoint, and the dataset root.
+The parameters are the configs themselves: EvalConfig (OpenLaneV2 root, predictions or a
+checkpoint) or MaskEvalConfig (truth folder, training store for the baselines, predictions or
+a checkpoint); exactly one is given.
 """
 
 from __future__ import annotations
@@ -12,7 +14,8 @@ from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
 
 from flows.train import GPU_TAG
-from ghost_tasks.evaluate import EvalConfig, EvalResult
+from ghost_tasks.errors import GhostError
+from ghost_tasks.evaluate import EvalConfig, EvalResult, MaskEvalConfig, MaskEvalResult
 
 HEADLINE = ("soft_iou", "soft_iou_multilane", "frames", "frames_multilane", "skipped", "missing_predictions")
 
@@ -24,9 +27,21 @@ def evaluate_predictions(config: EvalConfig) -> EvalResult:
     return run_evaluation(config)
 
 
+@task(name="evaluate-against-masks", tags=[GPU_TAG], cache_policy=NO_CACHE)
+def evaluate_against_masks(config: MaskEvalConfig) -> MaskEvalResult:
+    from ghost_tasks.evaluate import evaluate_masks
+
+    return evaluate_masks(config)
+
+
 @flow(name="evaluate")
-def evaluate(config: EvalConfig) -> dict:
-    """Score and publish the headline numbers; the full report stays in `report_dir`."""
+def evaluate(config: EvalConfig | None = None, truth: MaskEvalConfig | None = None) -> dict:
+    """Score and publish the headline numbers; the full report stays in `report_dir` / `json_path`."""
+    if (config is None) == (truth is None):
+        raise GhostError("the evaluate flow takes exactly one of `config` (OpenLaneV2) "
+                         "or `truth` (truth masks)")
+    if truth is not None:
+        return _publish_mask_evaluation(truth, evaluate_against_masks(truth))
     result = evaluate_predictions(config)
     headline = {key: result.summary.get(key) for key in HEADLINE}
     create_table_artifact([headline], key="ghost-evaluation", description=f"OpenLaneV2 at {config.openlanev2_root}")
@@ -38,6 +53,17 @@ def evaluate(config: EvalConfig) -> dict:
         )
     return headline | {"json_path": str(result.json_path) if result.json_path else None,
                        "report_path": str(result.report_path) if result.report_path else None}
+
+
+def _publish_mask_evaluation(config: MaskEvalConfig, result: MaskEvalResult) -> dict:
+    """One table row for the model and one per baseline, so the UI shows the comparison."""
+    rows = [{"source": "model", "soft_iou": result.soft_iou, "frames": result.frames}]
+    rows += [{"source": name, "soft_iou": values["soft_iou"], "frames": values["frames"]}
+             for name, values in result.baselines.items()]
+    create_table_artifact(rows, key="ghost-evaluation", description=f"truth masks at {config.truth_dir}")
+    headline = {key: result.summary.get(key) for key in HEADLINE}
+    return headline | {"baselines": {name: values["soft_iou"] for name, values in result.baselines.items()},
+                       "json_path": str(result.json_path) if result.json_path else None, "report_path": None}
 
 
 if __name__ == "__main__":

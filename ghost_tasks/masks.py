@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ghost_tasks import geometry
+from ghost_tasks.camera import Camera
 from ghost_tasks.config import MaskConfig
 from ghost_tasks.sfm import SparseModel
 
@@ -67,6 +68,13 @@ def render_trajectory_mask(
     track: FutureTrack, camera_height: float, model: SparseModel, config: MaskConfig
 ) -> np.ndarray:
     """Binary mask (0/255, frame size) of the ribbon under the future track."""
+    return render_track_mask(track, camera_height, model.camera, config)
+
+
+def render_track_mask(
+    track: FutureTrack, camera_height: float, camera: Camera, config: MaskConfig
+) -> np.ndarray:
+    """The same ribbon through any camera: evaluation draws its straight-ahead prior here."""
     down = track.rotation[1, :]  # the current camera's down axis in world coordinates
     ground = geometry.ground_track(track.centers, down, camera_height)
     return geometry.rasterize_ribbon(
@@ -75,7 +83,7 @@ def render_trajectory_mask(
         ground,
         down,
         half_width=0.5 * config.width_factor * camera_height,
-        camera=model.camera,
+        camera=camera,
         near=config.near_fraction * camera_height,
         max_step=config.step_fraction * camera_height,
     )

@@ -16,6 +16,7 @@ import pyarrow.parquet as pq
 
 from ghost_tasks.errors import InputError
 from storage.names import SHARD_DIGEST_CHARS, SHARD_NAME_RE, Layout, is_temp_name
+from storage.shards import image_suffix
 
 if TYPE_CHECKING:
     from storage.store import Store
@@ -172,9 +173,12 @@ def gc(store: "Store", older_than_s: float) -> list[str]:
     return removed
 
 
-def export(store: "Store", out_dir: str, version: str, skip_damaged: bool = False) -> list[str]:
+def export(store: "Store", out_dir: str, version: str, skip_damaged: bool = False,
+           frames: bool = False) -> list[str]:
     """DIR/<video>/masks/<frame:06d>.png (status ok), DIR/<video>/frames.csv, DIR/<video>/models/<name>/*.
 
+    With `frames`, also DIR/<video>/frames/<frame:06d>.jpg|.png (stored bytes) for each exported
+    mask, so the folder is a truth set `ghost evaluate --truth --checkpoint` can run a model on.
     A mask in a damaged shard stops the export with the shard's name, or with `skip_damaged`
     is left out (logged, and listed in DIR/damaged.txt)."""
     damaged: list[str] = []
@@ -207,6 +211,10 @@ def export(store: "Store", out_dir: str, version: str, skip_damaged: bool = Fals
                     damaged.append(f"{video_id} {row['frame_index']} {error}")
                     continue
                 write(os.path.join(video_dir, "masks", f"{row['frame_index']:06d}.png"), mask)
+                if frames:
+                    image = store.read_frame(video_id, row["frame_index"])
+                    name = f"{row['frame_index']:06d}{image_suffix(image) or '.png'}"
+                    write(os.path.join(video_dir, "frames", name), image)
         text = io.StringIO()
         writer = csv.writer(text, lineterminator="\n")
         writer.writerow(EXPORT_COLUMNS)

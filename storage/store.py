@@ -592,10 +592,11 @@ class Store:
 
     # ---------------------------------------------------------------- maintenance and readers
 
-    def export(self, out_dir: str | os.PathLike, version: str | None = None, skip_damaged: bool = False) -> list[str]:
+    def export(self, out_dir: str | os.PathLike, version: str | None = None, skip_damaged: bool = False,
+               frames: bool = False) -> list[str]:
         from storage.maintenance import export  # noqa: PLC0415
 
-        return export(self, os.fspath(out_dir), self._resolve_version(version), skip_damaged)
+        return export(self, os.fspath(out_dir), self._resolve_version(version), skip_damaged, frames)
 
     def info(self) -> dict:
         from storage.maintenance import info  # noqa: PLC0415

@@ -58,6 +58,9 @@ def register(subparsers) -> None:
     export.add_argument("--out", required=True, help="output folder")
     export.add_argument("--label-version", default=None, help="label version (default: latest complete)")
     export.add_argument("--skip-damaged", action="store_true", help="leave out masks in damaged shards (listed in OUT/damaged.txt)")
+    export.add_argument("--frames", action="store_true",
+                        help="also write OUT/<video>/frames/<frame> for each mask "
+                        "(a truth set for ghost evaluate --truth)")
     export.set_defaults(func=run_export)
 
 
@@ -161,6 +164,7 @@ def run_export(args: argparse.Namespace) -> int:
     from storage import open_store
 
     store = open_store(args.store)
-    written = store.export(args.out, version=args.label_version, skip_damaged=args.skip_damaged)
+    written = store.export(args.out, version=args.label_version, skip_damaged=args.skip_damaged,
+                           frames=args.frames)
     print(f"exported {len(written)} files to {args.out}")
     return 0

@@ -1,7 +1,8 @@
-"""Evaluation on OpenLaneV2 subset B: HD-map reachability ground truth and Soft IoU.
+"""Evaluation: Soft IoU on OpenLaneV2 subset B (HD-map reachability) or against truth masks.
 
-`export_ground_truth` writes the masks; `evaluate` scores a predictions folder or a
-checkpoint against them (paper, "Evaluation Setup" and Table I). See docs/evaluation.md.
+`export_ground_truth` writes the OpenLaneV2 masks; `evaluate` scores a predictions folder or a
+checkpoint against them (paper, "Evaluation Setup" and Table I); `evaluate_masks` scores them
+against a folder of 0/255 masks, beside two baselines of the training store. See docs/evaluation.md.
 """
 
 from ghost_tasks.evaluate.evaluation import (
@@ -14,6 +15,7 @@ from ghost_tasks.evaluate.evaluation import (
     export_ground_truth,
 )
 from ghost_tasks.evaluate.ground_truth import GroundTruthConfig
+from ghost_tasks.evaluate.mask_truth import MaskEvalConfig, MaskEvalResult, evaluate_masks
 
 __all__ = [
     "EvalConfig",
@@ -22,6 +24,9 @@ __all__ = [
     "GroundTruthConfig",
     "GroundTruthExport",
     "GroundTruthExportConfig",
+    "MaskEvalConfig",
+    "MaskEvalResult",
     "evaluate",
+    "evaluate_masks",
     "export_ground_truth",
 ]

@@ -127,3 +127,111 @@ def openlane(tmp_path: Path) -> OpenLaneFixture:
 @pytest.fixture
 def openlane_with_images(tmp_path: Path) -> OpenLaneFixture:
     return write_split(tmp_path / "OpenLane-V2", images=(800, 450))
+
+
+# --------------------------------------------------------------------------- truth masks and a training store
+
+TRUTH_SIZE = (160, 90)  # (width, height) of truth masks and of the store's frames
+STRAIGHT_CAMERA = ("PINHOLE", 100.0, 100.0, 80.0, 45.0)  # model, fx, fy, cx, cy at TRUTH_SIZE
+STRAIGHT_STEP = 0.5  # model units per frame, straight along the optical axis
+STRAIGHT_HEIGHT = 1.5  # camera height in the same units
+STRAIGHT_FRAMES = 60  # with the 50-frame horizon: frames 0-9 have a full future
+STORE_VERSION = "truth-test-v1"
+
+
+def write_truth(folder: Path, masks: dict[str, np.ndarray], images: bool = False) -> Path:
+    """One video in the `ghost export` layout: masks/<name>.png (0/255) and, optionally, frames/<name>.png."""
+    (folder / "masks").mkdir(parents=True, exist_ok=True)
+    for name, mask in masks.items():
+        cv2.imwrite(str(folder / "masks" / f"{name}.png"), mask)
+        if images:
+            (folder / "frames").mkdir(exist_ok=True)
+            cv2.imwrite(str(folder / "frames" / f"{name}.png"), np.full((*mask.shape, 3), 90, np.uint8))
+    return folder
+
+
+def straight_poses(frames: int = STRAIGHT_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+    """World->camera poses of a camera driving straight ahead along its own z axis."""
+    rotations = np.repeat(np.eye(3)[None], frames, axis=0)
+    translations = -np.stack([np.zeros(frames), np.zeros(frames), STRAIGHT_STEP * np.arange(frames)], axis=1)
+    return rotations, translations
+
+
+def straight_camera():
+    from ghost_tasks.camera import Camera
+
+    return Camera(STRAIGHT_CAMERA[0], *TRUTH_SIZE, STRAIGHT_CAMERA[1:])
+
+
+def colmap_model_files(rotations: np.ndarray, translations: np.ndarray, tmp_dir: Path) -> dict[str, bytes]:
+    """A real COLMAP binary model (what `ghost label` stores) with one camera and these poses."""
+    import pycolmap
+
+    name, *params = STRAIGHT_CAMERA
+    reconstruction = pycolmap.Reconstruction()
+    reconstruction.add_camera_with_trivial_rig(
+        pycolmap.Camera(model=name, width=TRUTH_SIZE[0], height=TRUTH_SIZE[1], params=params, camera_id=1)
+    )
+    for index, (rotation, translation) in enumerate(zip(rotations, translations)):
+        image = pycolmap.Image(name=f"{index:06d}.jpg", camera_id=1, image_id=index + 1)
+        pose = pycolmap.Rigid3d(pycolmap.Rotation3d(rotation), translation)
+        reconstruction.add_image_with_trivial_frame(image, pose)
+    tmp_dir.mkdir(parents=True, exist_ok=True)
+    reconstruction.write_binary(str(tmp_dir))
+    return {path.name: path.read_bytes() for path in tmp_dir.iterdir()}
+
+
+def left_half_mask() -> np.ndarray:
+    mask = np.zeros((TRUTH_SIZE[1], TRUTH_SIZE[0]), np.uint8)
+    mask[:, : TRUTH_SIZE[0] // 2] = 255
+    return mask
+
+
+def write_straight_store(uri: str, tmp_dir: Path, with_model: bool = True) -> str:
+    """A labeled store of one straight drive: ok frames 0-9 alternate a left-half and a full mask
+    (mean mask: 1 on the left, 0.5 on the right), frame 10 is null, the rest have no future."""
+    from ghost_tasks.config import LabelConfig
+    from storage import open_store
+
+    def png(array: np.ndarray) -> bytes:
+        return cv2.imencode(".png", array)[1].tobytes()
+
+    store = open_store(uri)
+    video = "straight"
+    frames, labels = [], []
+    full = np.full((TRUTH_SIZE[1], TRUTH_SIZE[0]), 255, np.uint8)
+    for index in range(STRAIGHT_FRAMES):
+        frames.append({"frame_index": index, "timestamp_s": index / 10,
+                       "image": png(np.full((TRUTH_SIZE[1], TRUTH_SIZE[0], 3), 90, np.uint8))})
+        status = "ok" if index < 10 else "null" if index == 10 else "no_future"
+        mask = (left_half_mask() if index % 2 == 0 else full) if status == "ok" else None
+        labels.append({"frame_index": index, "timestamp_s": index / 10, "status": status, "reason": "",
+                       "camera_height": STRAIGHT_HEIGHT if status == "ok" else None, "model_id": 0,
+                       "mask_png": png(mask) if mask is not None else None, "extra": {"keyframe": index}})
+    store.commit_frames(video, {"source": "straight"}, [store.write_frame_chunk(video, 0, frames)])
+    models = {"0-0": colmap_model_files(*straight_poses(), tmp_dir / "model")} if with_model else {}
+    chunk = store.write_label_chunk(video, STORE_VERSION, 0, labels, model_files=models)
+    store.commit_labels(video, STORE_VERSION, config=LabelConfig().version_dict(),
+                        summary={"camera_heights": {"0/0": STRAIGHT_HEIGHT}}, chunk_uris=[chunk])
+    return uri
+
+
+@pytest.fixture
+def straight_store(tmp_path: Path) -> str:
+    return write_straight_store(str(tmp_path / "store"), tmp_path / "colmap")
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory) -> tuple[Path, str]:
+    """A real (tiny, CPU, random-init: nothing downloaded) UNet trained one step on a synthetic store."""
+    import torch
+
+    from ghost_tasks.train import ModelConfig, TrainConfig, train
+    from ghost_tasks.train.synthetic import write_synthetic_store
+
+    torch.set_num_threads(1)  # a shared 2-core machine: see tests/train/conftest.py
+    folder = tmp_path_factory.mktemp("tiny-model")
+    store = write_synthetic_store(str(folder / "store"), {"clip-a": 4, "clip-b": 4}, (320, 160), "test-v1")
+    result = train(TrainConfig(store=store, run_dir=str(folder / "run"), model=ModelConfig(pretrained=False),
+                               size=(256, 128), batch_size=2, epochs=1, max_steps=1, device="cpu", workers=0))
+    return Path(result.best_checkpoint), store

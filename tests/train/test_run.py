@@ -91,6 +91,30 @@ def test_finetune_from_init_checkpoint(trained, tmp_path):
         train(tiny_config(config.store, tmp_path / "ft2", init=result.best_checkpoint, model=ModelConfig(arch="segformer", pretrained=False)))
 
 
+def test_finetune_starts_from_the_init_weights(trained, tmp_path, monkeypatch):
+    """The weights the first optimiser step sees are the --init checkpoint's, not a fresh init."""
+    import ghost_tasks.train.loop as loop
+
+    config, result = trained
+    init = torch.load(result.best_checkpoint, weights_only=True)["model"]
+    seen: list[dict[str, torch.Tensor]] = []
+    real_step = loop.train_step
+
+    def first_step_spy(model, *args, **kwargs):
+        if not seen:
+            seen.append({name: value.detach().clone() for name, value in model.state_dict().items()})
+        return real_step(model, *args, **kwargs)
+
+    monkeypatch.setattr(loop, "train_step", first_step_spy)
+    train(tiny_config(config.store, tmp_path / "ft", init=result.best_checkpoint, epochs=1, max_steps=1,
+                      lr=1e-5))
+    assert seen and set(seen[0]) == set(init)
+    assert all(torch.equal(seen[0][name], init[name]) for name in init)
+    # The check can tell: a model built from scratch differs from the checkpoint.
+    fresh = loop.build_model(ModelConfig(pretrained=False)).state_dict()
+    assert not all(torch.equal(fresh[name], init[name]) for name in init if init[name].is_floating_point())
+
+
 def test_predict_probabilities_and_pngs(trained, tmp_path):
     _, result = trained
     image, _ = synthetic_frame(3, 1, size=(300, 150))  # any size: output comes back at the input's
