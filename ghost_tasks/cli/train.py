@@ -35,6 +35,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: min(16, cpus-1) on CUDA, 0 on CPU)")
     p.add_argument("--max-steps", type=int, default=None, help="cap train and val batches per epoch (smoke runs)")
     p.add_argument("--skip-damaged", action="store_true", help="train around samples in damaged shards (each logged)")
+    p.add_argument("--statuses", default=",".join(defaults.statuses),
+                   help="label statuses to train on, e.g. ok,stationary (non-ok frames train as empty masks; "
+                   "default %(default)s)")
+    p.add_argument("--photometric", type=float, default=defaults.photometric,
+                   help="brightness/contrast/saturation jitter strength, 0 = off (default %(default)s)")
     p.set_defaults(func=run_train)
 
     p = subparsers.add_parser(
@@ -70,6 +75,8 @@ def run_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         max_steps=args.max_steps,
         skip_damaged=args.skip_damaged,
+        statuses=tuple(status.strip() for status in args.statuses.split(",") if status.strip()),
+        photometric=args.photometric,
     )
     result = train(config, progress=True)
     metrics = result.metrics

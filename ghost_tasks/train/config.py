@@ -30,11 +30,16 @@ class TrainConfig:
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
     seed: int = 0  # shuffling and jitter
     skip_damaged: bool = False  # not in the paper: a damaged shard stops training with its name unless set
+    # Label statuses trained on. The paper discards only null frames; a `stationary` frame has no
+    # mask in the store and trains as an empty one ("do not move"). Default ok only: see
+    # docs/training.md ("Training data choices") for what benchmarks/learn_real.py measured.
+    statuses: tuple[str, ...] = ("ok",)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dicts, lists and scalars only, so `torch.load(weights_only=True)` reads it back."""
         data = dataclasses.asdict(self)
         data["size"] = list(self.size)
+        data["statuses"] = list(self.statuses)
         return data
 
     @classmethod
@@ -44,6 +49,7 @@ class TrainConfig:
         values["model"] = ModelConfig(**values.get("model", {}))
         values["loss"] = LossConfig(**values.get("loss", {}))
         values["size"] = tuple(values.get("size", cls.size))
+        values["statuses"] = tuple(values.get("statuses", cls.statuses))
         return cls(**values)
 
 

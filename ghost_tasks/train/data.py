@@ -164,8 +164,9 @@ class TrainingData:
 
 
 def open_training_data(store: Any, label_version: str | None, size: tuple[int, int], val_fraction: float,
-                       skip_damaged: bool = False) -> TrainingData:
-    """Pin a label version (default: the store's latest complete one) and split its 'ok' frames by video.
+                       skip_damaged: bool = False, statuses: tuple[str, ...] = ("ok",)) -> TrainingData:
+    """Pin a label version (default: the store's latest complete one) and split its frames of
+    `statuses` by video (a video counts when it has ok frames; others train as empty masks).
 
     `store` is what `storage.open_store` returns (or anything with the same reader methods).
     """
@@ -176,15 +177,15 @@ def open_training_data(store: Any, label_version: str | None, size: tuple[int, i
         table = store.labels(version)
     except (KeyError, FileNotFoundError, LookupError, ValueError) as error:
         raise InputError(f"label version {version!r} is not in the store: {error}") from error
-    statuses = table.column("status").to_pylist()
-    videos = [v for v, s in zip(table.column("video_id").to_pylist(), statuses) if s == "ok"]
+    frame_statuses = table.column("status").to_pylist()
+    videos = [v for v, s in zip(table.column("video_id").to_pylist(), frame_statuses) if s == "ok"]
     split = split_by_video(videos, val_fraction)
     logger.info(
         "label version %s: %d training video(s), %d validation video(s)", version, len(split.train), len(split.val)
     )
 
     def samples(ids: tuple[str, ...]) -> ResizedSamples:
-        return ResizedSamples(store.torch_dataset(version=version, videos=list(ids), statuses=("ok",),
+        return ResizedSamples(store.torch_dataset(version=version, videos=list(ids), statuses=statuses,
                                                   skip_damaged=skip_damaged), size)
 
     train = samples(split.train)

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
+from ghost_tasks.qc import STATUSES
 from ghost_tasks.train.checkpoint import copy_checkpoint, load_checkpoint, save_checkpoint
 from ghost_tasks.train.config import TrainConfig, TrainResult
 from ghost_tasks.train.data import check_size, open_training_data, to_model_input, to_target
@@ -46,7 +47,8 @@ def train(config: TrainConfig, progress: bool = False) -> TrainResult:
     run_dir.mkdir(parents=True, exist_ok=True)
     # A resumed run keeps the label version it started on, not one labeled since.
     version = config.label_version or (resumed or {}).get("label_version")
-    data = open_training_data(_open_store(config.store), version, config.size, config.val_fraction, config.skip_damaged)
+    data = open_training_data(_open_store(config.store), version, config.size, config.val_fraction,
+                              config.skip_damaged, config.statuses)
 
     cuda = device.type == "cuda"
     if cuda:
@@ -284,6 +286,10 @@ def _check_config(config: TrainConfig) -> None:
         raise InputError(f"learning rate must be positive, got {config.lr}")
     if config.max_steps is not None and config.max_steps < 1:
         raise InputError(f"max_steps must be at least 1, got {config.max_steps}")
+    unknown = set(config.statuses) - set(STATUSES)
+    if not config.statuses or unknown:
+        given = ", ".join(config.statuses) or "none"
+        raise InputError(f"statuses must be some of {', '.join(STATUSES)}, got {given}")
     if config.resume and config.init:
         raise InputError("--resume continues a run, --init starts a new one from a checkpoint: pass one of them")
 

@@ -82,3 +82,16 @@ def test_store_data_is_split_by_video(store_uri):
     assert len(data.train) == len(data.val) == 6
     with pytest.raises(InputError):
         open_training_data(open_store(store_uri), "no-such-version", (256, 128), 0.1)
+
+
+def test_statuses_choose_the_frames_and_others_train_as_empty_masks(tmp_path):
+    """TrainConfig.statuses: the paper keeps every non-null frame; a stationary one has no mask."""
+    from storage import open_store
+    from tests.evaluate.conftest import write_straight_store
+
+    store = open_store(write_straight_store(str(tmp_path / "store"), tmp_path / "colmap", with_model=False))
+    assert len(open_training_data(store, None, (160, 96), 0.1).train) == 10  # ok frames only
+    data = open_training_data(store, None, (160, 96), 0.1, statuses=("ok", "null"))
+    assert len(data.train) == 11
+    masks = [data.train[index][1] for index in range(len(data.train))]
+    assert sum(int(mask.max() == 0) for mask in masks) == 1  # the null frame: an empty target

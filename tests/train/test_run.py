@@ -172,3 +172,18 @@ def test_cli_reports_user_mistakes_in_one_line(store_uri, tmp_path, capsys):
         assert ghost(argv) == 2, argv
         err = capsys.readouterr().err.strip()
         assert err.startswith("ghost: error:") and "\n" not in err, err
+
+
+def test_unknown_statuses_are_refused(store_uri, tmp_path):
+    with pytest.raises(InputError, match="statuses must be some of"):
+        train(tiny_config(store_uri, tmp_path / "r", statuses=("ok", "moving")))
+
+
+def test_statuses_reach_the_training_data(tmp_path):
+    """statuses=("ok", "null") trains on the null frame too (an empty target): 11 images, not 10."""
+    from tests.evaluate.conftest import write_straight_store
+
+    store = write_straight_store(str(tmp_path / "store"), tmp_path / "colmap", with_model=False)
+    run = train(tiny_config(store, tmp_path / "run", statuses=("ok", "null"), size=(160, 96), batch_size=11,
+                            epochs=1, max_steps=1))
+    assert run.metrics["train_images"] == 11
