@@ -12,7 +12,7 @@ Why the KITTI test frames are 200-249 and not 250-299: the excerpt ends at frame
 frames 0-249 have the 5 s (50-frame) future a truth mask needs. Training labels frames
 0-(train-1); the last 50 of those have no future and are not trained on (status no_future).
 
-    .venv/bin/python benchmarks/learn_real.py                          # defaults (docs/training.md)
+    .venv/bin/python benchmarks/learn_real.py --work /tmp/lr_work      # the docs/training.md table
     .venv/bin/python benchmarks/learn_real.py --epochs 1 --kitti-train-frames 70 \\
         --kitti-test 130:134 --synth-frames 70 --skip-udacity --skip-forward --size 160x64   # smoke
 Prints a table and writes benchmarks/results/learn_real.json. `--work DIR` keeps the store,
@@ -56,7 +56,10 @@ KITTI_TEST_NAME = "kitti_03_heldout"
 
 def label_inputs(args: argparse.Namespace, work: Path) -> list[tuple[str, Path]]:
     """(name, source) of everything to label: KITTI frames 0..N-1 as a folder, the clips as files."""
-    inputs = [("kitti_03_train", kitti_folder(work / "kitti_03_train", args.kitti_train_frames))]
+    kitti = work / "kitti_03_train"
+    if not kitti.is_dir():  # a re-run with --work reuses the folder (and its labels)
+        kitti_folder(kitti, args.kitti_train_frames)
+    inputs = [("kitti_03_train", kitti)]
     if not args.skip_udacity:
         inputs.append(("udacity", UDACITY))
     if not args.skip_forward:
@@ -230,8 +233,8 @@ def main() -> None:
     parser.add_argument("--synth-test-every", type=int, default=2, help="every n-th held-out synthetic frame")
     parser.add_argument("--skip-udacity", action="store_true")
     parser.add_argument("--skip-forward", action="store_true")
-    parser.add_argument("--size", default="416x128", help="training WxH, multiples of 32 (KITTI is 3.3:1)")
-    parser.add_argument("--epochs", type=int, default=6)
+    parser.add_argument("--size", default="320x96", help="training WxH, multiples of 32 (KITTI is 3.3:1)")
+    parser.add_argument("--epochs", type=int, default=3)
     parser.add_argument("--batch-size", type=int, default=8)
     parser.add_argument("--max-steps", type=int, default=None, help="cap batches per epoch (smoke runs)")
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads")
@@ -246,6 +249,7 @@ def main() -> None:
         action="store_true",
         help="also train with stationary frames on and with jitter off (same settings otherwise)",
     )
+    parser.add_argument("--label-only", action="store_true", help="stop after labeling and writing the truth")
     parser.add_argument("--json", type=Path, default=RESULTS / "learn_real.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
@@ -259,6 +263,10 @@ def main() -> None:
     truth_dir = work / "truth"
     truth_frames = write_truth(args, truth_dir, work)
     diagnostic = loss_optimal_constant(store, truth_dir, LossConfig().eps)
+    print(f"labeled in {label_seconds:.0f}s; truth frames {truth_frames}; mean mask > eps {diagnostic}",
+          flush=True)
+    if args.label_only:
+        return
 
     base = {"statuses": ("ok", "stationary") if args.stationary else ("ok",), "photometric": args.photometric}
     variants = {"main": base}
