@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import tempfile
 from collections import Counter
@@ -194,8 +195,6 @@ def _straight_ribbon(
 
 def _keyframes(store: Any, video: str, version: str) -> np.ndarray:
     """keyframe_of[f]: the frame whose pose frame f shares (labels record it in `extra`)."""
-    import json
-
     rows = store.label_rows(video, version)
     frames = rows["frame_index"].to_pylist()
     keyframe_of = np.arange(max(frames) + 1, dtype=np.int64)

@@ -87,6 +87,14 @@ def test_labels_round_trip(store, tmp_path):
     assert len(exported) == video.num_frames and exported[3]["camera_height"] == ""
     assert (out / video.video_id / "models" / "2" / "points3D.bin").read_bytes() == b"points3D.bin:2"
     assert len(written) == sum(1 for p in out.rglob("*") if p.is_file())
+    assert not (out / video.video_id / "frames").exists()  # frames only when asked
+
+    with_frames = tmp_path / "export_frames"
+    store.export(with_frames, frames=True)
+    frames = sorted(p.name for p in (with_frames / video.video_id / "frames").iterdir())
+    assert frames == masks  # the stored bytes of each masked frame (PNG here), named like its mask
+    for path in (with_frames / video.video_id / "frames").iterdir():
+        assert path.read_bytes() == store.read_frame(video.video_id, int(path.stem))
 
 
 def test_versions_complete_and_ordered(store):
