@@ -49,7 +49,7 @@ def register(subparsers) -> None:
     for name in ("train", "evaluate"):
         parser = flows.add_parser(name, help=f"run the {name} flow", description=f"run the {name} flow")
         parser.add_argument("config",
-                            help="the flow's config as JSON (TrainConfig / EvalConfig fields) or @file.json")
+                            help="the flow's config as JSON (TrainConfig / EvalConfig fields, or MaskEvalConfig fields with truth_dir) or @file.json")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,7 +60,13 @@ def run(args: argparse.Namespace) -> int:
         import importlib
 
         flow_function = getattr(importlib.import_module(f"flows.{args.flow_command}"), args.flow_command)
-        print(json.dumps(flow_function(_config_json(args.config)), indent=2, default=str))
+        config = _config_json(args.config)
+        # A MaskEvalConfig (it names a truth folder) goes to the evaluate flow's `truth` parameter.
+        if args.flow_command == "evaluate" and "truth_dir" in config:
+            result = flow_function(truth=config)
+        else:
+            result = flow_function(config)
+        print(json.dumps(result, indent=2, default=str))
         return 0
     labeling, execution = model_from(args, LabelSettings), model_from(args, Execution)
     labeling.to_config()  # bad flags fail here, in one line, before any run starts

@@ -68,9 +68,16 @@ def render_trajectory_mask(
     track: FutureTrack, camera_height: float, model: SparseModel, config: MaskConfig
 ) -> np.ndarray:
     """Binary mask (0/255, frame size) of the ribbon under the future track."""
+    return render_track_mask(track, camera_height, model.camera, config)
+
+
+def render_track_mask(
+    track: FutureTrack, camera_height: float, camera: Camera, config: MaskConfig
+) -> np.ndarray:
+    """The same ribbon through any camera: evaluation draws its straight-ahead prior here."""
     down = track.rotation[1, :]  # the current camera's down axis in world coordinates
     ground = geometry.ground_track(track.centers, down, camera_height)
-    return draw_ribbon(track.rotation, track.translation, ground, down, model.camera, camera_height, config)
+    return draw_ribbon(track.rotation, track.translation, ground, down, camera, camera_height, config)
 
 
 def draw_ribbon(

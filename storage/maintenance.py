@@ -15,7 +15,7 @@ import time
 from storage.errors import InputError
 from storage.names import GC_GRACE_S, SHARD_NAME_RE, Layout, is_temp_name
 from storage.schema import EXPORT_COLUMNS, HAS_MASK, OK, label_yield
-from storage.shards import check_shard
+from storage.shards import check_shard, image_suffix
 from storage.store import Store
 
 logger = logging.getLogger(__name__)
@@ -128,12 +128,14 @@ def gc(store: Store, older_than_s: float = GC_GRACE_S) -> list[str]:
 
 
 def export(store: Store, out_dir: str | os.PathLike, version: str | None = None,
-           skip_damaged: bool = False) -> list[str]:
+           skip_damaged: bool = False, frames: bool = False) -> list[str]:
     """DIR/<video>/masks/<frame:06d>.png (status ok), DIR/<video>/frames.csv, DIR/<video>/models/<name>/*.
 
-    `version` defaults to the latest complete one. A mask in a damaged shard stops the export
-    with the shard's name, or with `skip_damaged` is left out (logged, and listed in
-    DIR/damaged.txt)."""
+    `version` defaults to the latest complete one. With `frames`, also
+    DIR/<video>/frames/<frame:06d>.jpg|.png (stored bytes) for each exported mask, so the folder
+    is a truth set `ghost evaluate --truth --checkpoint` can run a model on. A mask in a damaged
+    shard stops the export with the shard's name, or with `skip_damaged` is left out (logged,
+    and listed in DIR/damaged.txt)."""
     out_dir = os.fspath(out_dir)
     version = store.resolve_version(version)
     rows_of: dict[str, list[dict]] = {}
@@ -162,6 +164,10 @@ def export(store: Store, out_dir: str | os.PathLike, version: str | None = None,
                     damaged.append(f"{video_id} {row['frame_index']} {error}")
                     continue
                 write(os.path.join(video_dir, "masks", f"{row['frame_index']:06d}.png"), mask)
+                if frames:
+                    image = store.read_frame(video_id, row["frame_index"])
+                    name = f"{row['frame_index']:06d}{image_suffix(image) or '.png'}"
+                    write(os.path.join(video_dir, "frames", name), image)
         text = io.StringIO()
         writer = csv.writer(text, lineterminator="\n")
         writer.writerow(EXPORT_COLUMNS)
