@@ -27,7 +27,10 @@ dataset: $(STAMP)
 	@echo "  export:      $(BIN)/ghost export --store $(STORE) --out ./data/export   (masks/*.png, frames.csv)"
 	@echo "  truth masks: $(DEMO)/masks/"
 
+# Lint and format are checked first: CI (`.ci/run` = `make test`) fails on either.
 test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q
 
 test-slow: $(STAMP)

@@ -31,14 +31,16 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 def synthetic_clip(out: Path, **settings) -> Path:
     """A rendered clip folder (video.mp4, masks/<frame>.png truth); see `ghost synth`."""
-    from ghost_tasks.synth import SynthConfig
-    from ghost_tasks.synth import write_synthetic_clip
+    from ghost_tasks.synth import SynthConfig, write_synthetic_clip
 
     return write_synthetic_clip(out, SynthConfig(**settings), progress=False)
 
 
 def clip_truth(clip_dir: Path) -> dict[int, np.ndarray]:
-    return {int(path.stem): cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) for path in sorted((clip_dir / "masks").glob("*.png"))}
+    return {
+        int(path.stem): cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        for path in sorted((clip_dir / "masks").glob("*.png"))
+    }
 
 
 def kitti_poses(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -67,8 +69,12 @@ def kitti_truth(frames: int, horizon: int = 50) -> dict[int, np.ndarray]:
     return dict(truth_masks(rotations[:frames], translations[:frames], camera, KITTI_HEIGHT, horizon))
 
 
-def store_scores(store_uri: str, truth: dict[int, np.ndarray], unit_starts: list[int] | None = None,
-                 boundary_frames: int = 10) -> dict:
+def store_scores(
+    store_uri: str,
+    truth: dict[int, np.ndarray],
+    unit_starts: list[int] | None = None,
+    boundary_frames: int = 10,
+) -> dict:
     """Mask IoU of the store's ok labels against truth; yield over frames with truth.
 
     With `unit_starts`, IoU is also split into frames within `boundary_frames` of a unit
@@ -79,11 +85,15 @@ def store_scores(store_uri: str, truth: dict[int, np.ndarray], unit_starts: list
     labels = store.labels()
     ious: dict[int, float] = {}
     statuses: dict[str, int] = {}
-    for video_id, frame_index, status in zip(*(labels[name].to_pylist() for name in ("video_id", "frame_index", "status"))):
+    for video_id, frame_index, status in zip(
+        *(labels[name].to_pylist() for name in ("video_id", "frame_index", "status"))
+    ):
         statuses[status] = statuses.get(status, 0) + 1
         if status == "ok" and frame_index in truth:
-            mask = cv2.imdecode(np.frombuffer(store.read_mask(video_id, store.latest_version(), frame_index), np.uint8),
-                                cv2.IMREAD_GRAYSCALE)
+            mask = cv2.imdecode(
+                np.frombuffer(store.read_mask(video_id, store.latest_version(), frame_index), np.uint8),
+                cv2.IMREAD_GRAYSCALE,
+            )
             ious[frame_index] = geometry.mask_iou(mask, truth[frame_index])
     values = np.array(list(ious.values())) if ious else np.zeros(0)
     frames = labels["frame_index"].to_pylist()
@@ -98,8 +108,16 @@ def store_scores(store_uri: str, truth: dict[int, np.ndarray], unit_starts: list
         "frames_unique": len(set(frames)),
     }
     if unit_starts:
-        near = [iou for frame, iou in ious.items() if any(abs(frame - start) < boundary_frames for start in unit_starts[1:])]
-        far = [iou for frame, iou in ious.items() if not any(abs(frame - start) < boundary_frames for start in unit_starts[1:])]
+        near = [
+            iou
+            for frame, iou in ious.items()
+            if any(abs(frame - start) < boundary_frames for start in unit_starts[1:])
+        ]
+        far = [
+            iou
+            for frame, iou in ious.items()
+            if not any(abs(frame - start) < boundary_frames for start in unit_starts[1:])
+        ]
         result["boundary_iou"] = float(np.mean(near)) if near else None
         result["interior_iou"] = float(np.mean(far)) if far else None
         result["boundary_frames"] = len(near)
@@ -142,7 +160,7 @@ class FolderPeak:
         while not self.stop.wait(0.5):
             self.peak = max(self.peak, self._size())
 
-    def __enter__(self) -> "FolderPeak":
+    def __enter__(self) -> FolderPeak:
         self.thread.start()
         return self
 
@@ -152,7 +170,7 @@ class FolderPeak:
 
 
 class Timer:
-    def __enter__(self) -> "Timer":
+    def __enter__(self) -> Timer:
         self.started = time.perf_counter()
         return self
 

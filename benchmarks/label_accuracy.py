@@ -54,13 +54,25 @@ def kitti_poses(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return rotations, translations
 
 
-def score(result: ChunkLabels, rotations, translations, camera: Camera, camera_height: float, horizon: int) -> dict:
+def score(
+    result: ChunkLabels, rotations, translations, camera: Camera, camera_height: float, horizon: int
+) -> dict:
     labels = result.labels
     with_future = [label for label in labels if label.status != "no_future"]
     truth = dict(truth_masks(rotations, translations, camera, camera_height, horizon))
     # Frames whose true path is visible at all (a car stopping short of the visible road has none).
-    visible = [label for label in with_future if label.frame_index in truth and np.count_nonzero(truth[label.frame_index]) >= QcConfig().min_mask_fraction * truth[label.frame_index].size]
-    ious = [geometry.mask_iou(label.mask, truth[label.frame_index]) for label in with_future if label.status == "ok"]
+    visible = [
+        label
+        for label in with_future
+        if label.frame_index in truth
+        and np.count_nonzero(truth[label.frame_index])
+        >= QcConfig().min_mask_fraction * truth[label.frame_index].size
+    ]
+    ious = [
+        geometry.mask_iou(label.mask, truth[label.frame_index])
+        for label in with_future
+        if label.status == "ok"
+    ]
     ious = np.asarray(ious)
     height_error = None
     heights_m = []
@@ -69,7 +81,9 @@ def score(result: ChunkLabels, rotations, translations, camera: Camera, camera_h
         if estimate is None or model.num_frames < 3:
             continue
         sfm_centers = geometry.camera_centers(model.rotations, model.translations)
-        true_centers = geometry.camera_centers(rotations[model.frame_indices], translations[model.frame_indices])
+        true_centers = geometry.camera_centers(
+            rotations[model.frame_indices], translations[model.frame_indices]
+        )
         scale, _, _ = geometry.umeyama_similarity(sfm_centers, true_centers)
         heights_m.append(scale * estimate)
     if heights_m:
@@ -117,15 +131,18 @@ def bench_kitti(frame_count: int, modes: list[str], sfm_overrides: dict) -> dict
         result, seconds = run_folder(KITTI / "image_0", frame_count, config)
         out[mode] = score(result, rotations, translations, camera, KITTI_HEIGHT, config.horizon_frames)
         out[mode]["seconds"] = seconds
-        print(f"KITTI-03 {mode:13s} IoU {out[mode]['mean_iou']:.3f} (p10 {out[mode]['p10_iou']:.3f}) "
-              f"yield {out[mode]['yield']:.1%} (visible path {out[mode]['yield_visible']:.1%}) height err {out[mode]['height_relative_error']} "
-              f"model {out[mode]['camera_model']} {seconds:.0f}s", flush=True)
+        print(
+            f"KITTI-03 {mode:13s} IoU {out[mode]['mean_iou']:.3f} (p10 {out[mode]['p10_iou']:.3f}) "
+            f"yield {out[mode]['yield']:.1%} (visible path {out[mode]['yield_visible']:.1%}) height err "
+            f"{out[mode]['height_relative_error']} "
+            f"model {out[mode]['camera_model']} {seconds:.0f}s",
+            flush=True,
+        )
     return out
 
 
 def bench_synthetic(sfm_overrides: dict, size: str, clips: list[str]) -> dict:
-    from ghost_tasks.synth import SynthConfig
-    from ghost_tasks.synth import write_synthetic_clip
+    from ghost_tasks.synth import SynthConfig, write_synthetic_clip
 
     out = {}
     width, height = (int(value) for value in size.split("x"))
@@ -133,10 +150,14 @@ def bench_synthetic(sfm_overrides: dict, size: str, clips: list[str]) -> dict:
         settings = SYNTH_CLIPS[name]
         with tempfile.TemporaryDirectory() as scratch:
             clip_dir = Path(scratch) / name
-            write_synthetic_clip(clip_dir, SynthConfig(width=width, height=height, **settings), progress=False)
+            write_synthetic_clip(
+                clip_dir, SynthConfig(width=width, height=height, **settings), progress=False
+            )
             truth = json.loads((clip_dir / "truth.json").read_text())
             rotations, translations = kitti_poses(clip_dir / "poses.txt")
-            camera = Camera(truth["camera"]["model"], truth["width"], truth["height"], tuple(truth["camera"]["params"]))
+            camera = Camera(
+                truth["camera"]["model"], truth["width"], truth["height"], tuple(truth["camera"]["params"])
+            )
             frames_dir = Path(scratch) / "frames"
             frames_dir.mkdir()
             capture = cv2.VideoCapture(str(clip_dir / "video.mp4"))
@@ -149,10 +170,16 @@ def bench_synthetic(sfm_overrides: dict, size: str, clips: list[str]) -> dict:
                 index += 1
             config = LabelConfig(sfm=SfmConfig(**sfm_overrides))
             result, seconds = run_folder(frames_dir, index, config)
-            out[name] = score(result, rotations, translations, camera, truth["camera_height"], config.horizon_frames)
+            out[name] = score(
+                result, rotations, translations, camera, truth["camera_height"], config.horizon_frames
+            )
             out[name]["seconds"] = seconds
-            print(f"synthetic {name:16s} IoU {out[name]['mean_iou']:.3f} (p10 {out[name]['p10_iou']:.3f}) "
-                  f"yield {out[name]['yield']:.1%} (visible path {out[name]['yield_visible']:.1%}) height err {out[name]['height_relative_error']} {seconds:.0f}s", flush=True)
+            print(
+                f"synthetic {name:16s} IoU {out[name]['mean_iou']:.3f} (p10 {out[name]['p10_iou']:.3f}) "
+                f"yield {out[name]['yield']:.1%} (visible path {out[name]['yield_visible']:.1%}) height "
+                f"err {out[name]['height_relative_error']} {seconds:.0f}s",
+                flush=True,
+            )
     return out
 
 
@@ -165,8 +192,13 @@ def main() -> None:
     parser.add_argument("--mapper", default="incremental")
     parser.add_argument("--synth-size", default="640x360")
     parser.add_argument("--clips", default=",".join(SYNTH_CLIPS), help="synthetic clips to run")
-    parser.add_argument("--sfm", action="append", default=[], metavar="FIELD=VALUE",
-                        help="override one SfmConfig field (Python literal), e.g. relaxed_init_first=False")
+    parser.add_argument(
+        "--sfm",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one SfmConfig field (Python literal), e.g. relaxed_init_first=False",
+    )
     parser.add_argument("--json", type=Path, default=RESULTS / "label_accuracy.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)

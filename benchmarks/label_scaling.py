@@ -42,9 +42,15 @@ def run_case(kind: str, frames: int, unit_frames: int | None, threads: int, imag
     from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_video_chunk
 
     base = LabelConfig()
-    frames_config = dataclasses.replace(base.frames, size=None, image_format=image_format,
-                                        chunk_frames=unit_frames or base.frames.chunk_frames)
-    config = dataclasses.replace(base, frames=frames_config, sfm=dataclasses.replace(base.sfm, num_threads=threads, device="cpu"))
+    frames_config = dataclasses.replace(
+        base.frames,
+        size=None,
+        image_format=image_format,
+        chunk_frames=unit_frames or base.frames.chunk_frames,
+    )
+    config = dataclasses.replace(
+        base, frames=frames_config, sfm=dataclasses.replace(base.sfm, num_threads=threads, device="cpu")
+    )
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
         if kind == "synthetic":
@@ -62,7 +68,9 @@ def run_case(kind: str, frames: int, unit_frames: int | None, threads: int, imag
             stages["ingest"] = timer.seconds
             outcomes = []
             for chunk in ingest.chunks:
-                outcome = label_video_chunk(store, ingest.video_id, chunk, ingest.num_frames, config, reuse_staged=False)
+                outcome = label_video_chunk(
+                    store, ingest.video_id, chunk, ingest.num_frames, config, reuse_staged=False
+                )
                 outcomes.append(outcome)
                 for stage, seconds in outcome.stage_seconds.items():
                     stages[stage] = stages.get(stage, 0.0) + seconds
@@ -74,15 +82,28 @@ def run_case(kind: str, frames: int, unit_frames: int | None, threads: int, imag
         sizes = store_bytes(store)
     num = ingest.num_frames
     return {
-        "kind": kind, "frames": num, "unit_frames": config.frames.chunk_frames, "units": len(ingest.chunks),
-        "seconds": total.seconds, "seconds_per_frame": total.seconds / num,
+        "kind": kind,
+        "frames": num,
+        "unit_frames": config.frames.chunk_frames,
+        "units": len(ingest.chunks),
+        "seconds": total.seconds,
+        "seconds_per_frame": total.seconds / num,
         "stage_seconds_per_frame": {stage: seconds / num for stage, seconds in stages.items()},
-        "peak_rss_bytes": peak_rss_bytes(), "peak_scratch_bytes": scratch_peak.peak,
-        "store_bytes_per_frame": sizes["total_bytes"] / num, "frame_bytes_per_frame": sizes["frame_bytes"] / num,
+        "peak_rss_bytes": peak_rss_bytes(),
+        "peak_scratch_bytes": scratch_peak.peak,
+        "store_bytes_per_frame": sizes["total_bytes"] / num,
+        "frame_bytes_per_frame": sizes["frame_bytes"] / num,
         "camera_models": sorted({outcome.camera_model for outcome in outcomes}),
-        "units_detail": [{"unit": chunk.chunk_index, "sfm_frames": chunk.stop - chunk.start, "seconds": outcome.seconds,
-                          "stage_seconds": outcome.stage_seconds, "notes": list(outcome.notes)}
-                         for chunk, outcome in zip(ingest.chunks, outcomes)],
+        "units_detail": [
+            {
+                "unit": chunk.chunk_index,
+                "sfm_frames": chunk.stop - chunk.start,
+                "seconds": outcome.seconds,
+                "stage_seconds": outcome.stage_seconds,
+                "notes": list(outcome.notes),
+            }
+            for chunk, outcome in zip(ingest.chunks, outcomes)
+        ],
         **scores,
     }
 
@@ -96,18 +117,32 @@ def frame_bytes_720p(work: Path) -> dict:
     from ghost_tasks.pipeline import ingest_video
     from storage import open_store
 
-    sources = {"udacity_dashcam": str(UDACITY), "synthetic": str(synthetic_clip(work / "clip720", frames=40, width=1280, height=720) / "video.mp4")}
+    sources = {
+        "udacity_dashcam": str(UDACITY),
+        "synthetic": str(synthetic_clip(work / "clip720", frames=40, width=1280, height=720) / "video.mp4"),
+    }
     out = {}
     for name, source in sources.items():
         for image_format in ("jpeg", "png"):
             store = open_store(str(work / f"bytes-{name}-{image_format}"))
-            result = ingest_video(source, store.uri, FramesConfig(size=(1280, 720), image_format=image_format))
+            result = ingest_video(
+                source, store.uri, FramesConfig(size=(1280, 720), image_format=image_format)
+            )
             out[f"{name}_{image_format}"] = store_bytes(store.uri)["frame_bytes"] / result.num_frames
     return out
 
 
 def in_subprocess(kind: str, frames: int, unit_frames: int | None, threads: int, image_format: str) -> dict:
-    command = [sys.executable, __file__, "--case", kind, str(frames), str(unit_frames or 0), str(threads), image_format]
+    command = [
+        sys.executable,
+        __file__,
+        "--case",
+        kind,
+        str(frames),
+        str(unit_frames or 0),
+        str(threads),
+        image_format,
+    ]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"case {kind} {frames} failed:\n{done.stderr[-3000:]}")
@@ -115,13 +150,24 @@ def in_subprocess(kind: str, frames: int, unit_frames: int | None, threads: int,
 
 
 def show(name: str, row: dict) -> None:
-    stages = ", ".join(f"{stage} {seconds * 1000:.0f}" for stage, seconds in row["stage_seconds_per_frame"].items())
-    boundary = f" boundary {row['boundary_iou']:.3f} vs interior {row['interior_iou']:.3f}" if row.get("boundary_iou") is not None else ""
-    print(f"{name:22s} {row['frames']:5d} fr {row['units']:2d} unit(s): {row['seconds_per_frame']:.3f} s/frame "
-          f"[{stages} ms]; RSS {row['peak_rss_bytes'] / 2**20:.0f} MiB, scratch {row['peak_scratch_bytes'] / 2**20:.0f} MiB, "
-          f"store {row['store_bytes_per_frame'] / 1024:.0f} KiB/frame (frames {row['frame_bytes_per_frame'] / 1024:.0f}); "
-          f"IoU {row['mean_iou']:.3f} p10 {row['p10_iou']:.3f} yield {row['yield']:.1%}{boundary}; "
-          f"labeled {row['frames_labeled']} unique {row['frames_unique']}", flush=True)
+    stages = ", ".join(
+        f"{stage} {seconds * 1000:.0f}" for stage, seconds in row["stage_seconds_per_frame"].items()
+    )
+    boundary = (
+        f" boundary {row['boundary_iou']:.3f} vs interior {row['interior_iou']:.3f}"
+        if row.get("boundary_iou") is not None
+        else ""
+    )
+    print(
+        f"{name:22s} {row['frames']:5d} fr {row['units']:2d} unit(s): {row['seconds_per_frame']:.3f} s/frame "
+        f"[{stages} ms]; RSS {row['peak_rss_bytes'] / 2**20:.0f} MiB, scratch "
+        f"{row['peak_scratch_bytes'] / 2**20:.0f} MiB, "
+        f"store {row['store_bytes_per_frame'] / 1024:.0f} KiB/frame (frames "
+        f"{row['frame_bytes_per_frame'] / 1024:.0f}); "
+        f"IoU {row['mean_iou']:.3f} p10 {row['p10_iou']:.3f} yield {row['yield']:.1%}{boundary}; "
+        f"labeled {row['frames_labeled']} unique {row['frames_unique']}",
+        flush=True,
+    )
 
 
 def main() -> None:
@@ -132,14 +178,20 @@ def main() -> None:
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synth-frames", default="150,300,600,1200")
-    parser.add_argument("--synth-unit", type=int, default=0, help="unit length for the synthetic clips (0: default)")
+    parser.add_argument(
+        "--synth-unit", type=int, default=0, help="unit length for the synthetic clips (0: default)"
+    )
     parser.add_argument("--kitti-units", default="100,150,300", help="KITTI-03 unit lengths ('' to skip)")
     parser.add_argument("--kitti-frames", type=int, default=300)
     parser.add_argument("--frame-format", default="jpeg")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, default=RESULTS / "label_scaling.json")
     args = parser.parse_args()
-    results: dict = {"settings": {key: str(value) for key, value in vars(args).items()}, "synthetic": [], "kitti_03": []}
+    results: dict = {
+        "settings": {key: str(value) for key, value in vars(args).items()},
+        "synthetic": [],
+        "kitti_03": [],
+    }
     for frames in [int(value) for value in args.synth_frames.split(",") if value]:
         row = in_subprocess("synthetic", frames, args.synth_unit or None, args.threads, args.frame_format)
         results["synthetic"].append(row)
@@ -150,11 +202,19 @@ def main() -> None:
         show(f"kitti_03 unit {unit}", row)
     if len(results["synthetic"]) > 1:
         first, last = results["synthetic"][0], results["synthetic"][-1]
-        results["per_frame_ratio_longest_vs_shortest"] = last["seconds_per_frame"] / first["seconds_per_frame"]
-        print(f"per-frame time {last['frames']} vs {first['frames']} frames: {results['per_frame_ratio_longest_vs_shortest']:.2f}x")
+        results["per_frame_ratio_longest_vs_shortest"] = (
+            last["seconds_per_frame"] / first["seconds_per_frame"]
+        )
+        print(
+            f"per-frame time {last['frames']} vs {first['frames']} frames: "
+            f"{results['per_frame_ratio_longest_vs_shortest']:.2f}x"
+        )
     with tempfile.TemporaryDirectory() as scratch:
         results["frame_bytes_720p"] = frame_bytes_720p(Path(scratch))
-    print("bytes per 1280x720 frame: " + ", ".join(f"{key} {value / 1024:.0f} KiB" for key, value in results["frame_bytes_720p"].items()))
+    print(
+        "bytes per 1280x720 frame: "
+        + ", ".join(f"{key} {value / 1024:.0f} KiB" for key, value in results["frame_bytes_720p"].items())
+    )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, indent=2, default=str))
     print(f"wrote {args.json}")

@@ -23,10 +23,9 @@ import tempfile
 from pathlib import Path
 
 import cv2
-
 from common import RESULTS, Timer, clip_truth, kitti_folder, kitti_truth, store_scores, synthetic_clip
 
-from ghost_tasks.config import FramesConfig, LabelConfig, SfmConfig
+from ghost_tasks.config import LabelConfig, SfmConfig
 from ghost_tasks.pipeline import label_video
 
 
@@ -45,8 +44,15 @@ def bare_recipe(image_dir: Path, work: Path, threads: int) -> dict:
         extraction = pycolmap.FeatureExtractionOptions()
         extraction.sift.max_num_features = paper.max_num_features
         extraction.num_threads = threads
-        pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                                  reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+        pycolmap.extract_features(
+            database,
+            image_dir,
+            image_names=names,
+            camera_mode=pycolmap.CameraMode.SINGLE,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=pycolmap.Device.cpu,
+        )
     stages["extract"] = timer.seconds
     with Timer() as timer:
         matching = pycolmap.FeatureMatchingOptions()
@@ -54,8 +60,9 @@ def bare_recipe(image_dir: Path, work: Path, threads: int) -> dict:
         matching.num_threads = threads
         verification = pycolmap.TwoViewGeometryOptions()
         verification.min_num_inliers = paper.min_num_inliers
-        pycolmap.match_sequential(database, matching_options=matching, verification_options=verification,
-                                  device=pycolmap.Device.cpu)
+        pycolmap.match_sequential(
+            database, matching_options=matching, verification_options=verification, device=pycolmap.Device.cpu
+        )
     stages["match"] = timer.seconds
     with Timer() as timer:
         options = pycolmap.IncrementalPipelineOptions()
@@ -64,8 +71,12 @@ def bare_recipe(image_dir: Path, work: Path, threads: int) -> dict:
         reconstructions = pycolmap.incremental_mapping(database, image_dir, work / "bare_sparse", options)
     stages["map"] = timer.seconds
     registered = max((rec.num_reg_images() for rec in reconstructions.values()), default=0)
-    return {"seconds": sum(stages.values()), "stages_s": stages, "registered_largest_model": registered,
-            "models": sorted((rec.num_reg_images() for rec in reconstructions.values()), reverse=True)}
+    return {
+        "seconds": sum(stages.values()),
+        "stages_s": stages,
+        "registered_largest_model": registered,
+        "models": sorted((rec.num_reg_images() for rec in reconstructions.values()), reverse=True),
+    }
 
 
 def png_folder(source: str, out: Path) -> Path:
@@ -87,29 +98,44 @@ def png_folder(source: str, out: Path) -> Path:
 
 def measure(name: str, source: str, truth: dict, threads: int) -> dict:
     base = LabelConfig()
-    config = dataclasses.replace(base, frames=dataclasses.replace(base.frames, size=None),
-                                 sfm=dataclasses.replace(base.sfm, num_threads=threads, device="cpu"))
+    config = dataclasses.replace(
+        base,
+        frames=dataclasses.replace(base.frames, size=None),
+        sfm=dataclasses.replace(base.sfm, num_threads=threads, device="cpu"),
+    )
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
         store = str(work / "store")
         with Timer() as timer:
             summary = label_video(source, store, config)
-        factory = {"seconds": timer.seconds, "frames": summary.frames, "counts": summary.counts,
-                   "camera_models": summary.notes[-1:] if summary.notes else [], "models": summary.models}
+        factory = {
+            "seconds": timer.seconds,
+            "frames": summary.frames,
+            "counts": summary.counts,
+            "camera_models": summary.notes[-1:] if summary.notes else [],
+            "models": summary.models,
+        }
         factory |= store_scores(store, truth)
         bare = bare_recipe(png_folder(source, work / "png"), work, threads)
     ratio = factory["seconds"] / bare["seconds"]
-    print(f"{name:10s} frames {factory['frames']}: ghost label {factory['seconds']:.1f}s, bare recipe {bare['seconds']:.1f}s "
-          f"-> {ratio:.2f}x; registered: bare {bare['registered_largest_model']} (largest model); "
-          f"ghost ok {factory['counts'].get('ok', 0)}, IoU {factory['mean_iou']:.3f} (p10 {factory['p10_iou']:.3f})", flush=True)
-    print(f"    bare stages: " + ", ".join(f"{key} {value:.1f}s" for key, value in bare["stages_s"].items()))
+    print(
+        f"{name:10s} frames {factory['frames']}: ghost label {factory['seconds']:.1f}s, bare recipe "
+        f"{bare['seconds']:.1f}s "
+        f"-> {ratio:.2f}x; registered: bare {bare['registered_largest_model']} (largest model); "
+        f"ghost ok {factory['counts'].get('ok', 0)}, IoU {factory['mean_iou']:.3f} (p10 "
+        f"{factory['p10_iou']:.3f})",
+        flush=True,
+    )
+    print("    bare stages: " + ", ".join(f"{key} {value:.1f}s" for key, value in bare["stages_s"].items()))
     return {"factory": factory, "bare": bare, "ratio": ratio}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synth-frames", type=int, default=150)
-    parser.add_argument("--kitti-frames", type=int, default=0, help="also KITTI-03's first N frames (0: skip)")
+    parser.add_argument(
+        "--kitti-frames", type=int, default=0, help="also KITTI-03's first N frames (0: skip)"
+    )
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, default=RESULTS / "label_speed.json")
     args = parser.parse_args()
@@ -118,10 +144,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         if args.synth_frames:
             clip = synthetic_clip(Path(scratch) / "clip", frames=args.synth_frames)
-            results["synthetic"] = measure("synthetic", str(clip / "video.mp4"), clip_truth(clip), args.threads)
+            results["synthetic"] = measure(
+                "synthetic", str(clip / "video.mp4"), clip_truth(clip), args.threads
+            )
         if args.kitti_frames:
             folder = kitti_folder(Path(scratch) / "kitti", args.kitti_frames)
-            results["kitti_03"] = measure("kitti_03", str(folder), kitti_truth(args.kitti_frames), args.threads)
+            results["kitti_03"] = measure(
+                "kitti_03", str(folder), kitti_truth(args.kitti_frames), args.threads
+            )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, indent=2, default=str))
     print(f"wrote {args.json}")

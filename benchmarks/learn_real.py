@@ -263,8 +263,10 @@ def main() -> None:
     truth_dir = work / "truth"
     truth_frames = write_truth(args, truth_dir, work)
     diagnostic = loss_optimal_constant(store, truth_dir, LossConfig().eps)
-    print(f"labeled in {label_seconds:.0f}s; truth frames {truth_frames}; mean mask > eps {diagnostic}",
-          flush=True)
+    print(
+        f"labeled in {label_seconds:.0f}s; truth frames {truth_frames}; mean mask > eps {diagnostic}",
+        flush=True,
+    )
     if args.label_only:
         return
 

@@ -12,13 +12,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
-
 from common import RESULTS, synthetic_clip
 
 RELAXED_INIT = {"init_min_tri_angle": 4.0, "init_max_forward_motion": 0.999, "init_min_num_inliers": 50}
@@ -33,7 +31,9 @@ def decode(clip: Path, out: Path) -> list[str]:
     return sorted(path.name for path in out.iterdir())
 
 
-def extract_and_match(database: Path, images: Path, names: list[str], first_octave: int, quadratic: bool, threads: int) -> dict:
+def extract_and_match(
+    database: Path, images: Path, names: list[str], first_octave: int, quadratic: bool, threads: int
+) -> dict:
     import pycolmap
 
     reader = pycolmap.ImageReaderOptions()
@@ -43,8 +43,15 @@ def extract_and_match(database: Path, images: Path, names: list[str], first_octa
     extraction.sift.first_octave = first_octave
     extraction.num_threads = threads
     started = time.perf_counter()
-    pycolmap.extract_features(database, images, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    pycolmap.extract_features(
+        database,
+        images,
+        image_names=names,
+        camera_mode=pycolmap.CameraMode.SINGLE,
+        reader_options=reader,
+        extraction_options=extraction,
+        device=pycolmap.Device.cpu,
+    )
     extract_s = time.perf_counter() - started
     matching = pycolmap.FeatureMatchingOptions()
     matching.sift.max_ratio = 0.7
@@ -54,13 +61,25 @@ def extract_and_match(database: Path, images: Path, names: list[str], first_octa
     verification = pycolmap.TwoViewGeometryOptions()
     verification.min_num_inliers = 30
     started = time.perf_counter()
-    pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing,
-                              verification_options=verification, device=pycolmap.Device.cpu)
+    pycolmap.match_sequential(
+        database,
+        matching_options=matching,
+        pairing_options=pairing,
+        verification_options=verification,
+        device=pycolmap.Device.cpu,
+    )
     return {"extract_s": extract_s, "match_s": time.perf_counter() - started}
 
 
-def mapping(database: Path, images: Path, out: Path, threads: int, ba_ratio: float | None, relaxed: bool,
-            extra: dict | None = None) -> tuple[dict, dict]:
+def mapping(
+    database: Path,
+    images: Path,
+    out: Path,
+    threads: int,
+    ba_ratio: float | None,
+    relaxed: bool,
+    extra: dict | None = None,
+) -> tuple[dict, dict]:
     """`extra`: more options by dotted name on IncrementalPipelineOptions, e.g. "mapper.num_threads"."""
     import pycolmap
 
@@ -80,8 +99,14 @@ def mapping(database: Path, images: Path, out: Path, threads: int, ba_ratio: flo
     started = time.perf_counter()
     reconstructions = pycolmap.incremental_mapping(database, images, out, options)
     seconds = time.perf_counter() - started
-    models = [{"frames": rec.num_reg_images(), "reprojection_px": rec.compute_mean_reprojection_error(),
-               "focal_px": float(rec.cameras[next(iter(rec.cameras))].params[0])} for rec in reconstructions.values()]
+    models = [
+        {
+            "frames": rec.num_reg_images(),
+            "reprojection_px": rec.compute_mean_reprojection_error(),
+            "focal_px": float(rec.cameras[next(iter(rec.cameras))].params[0]),
+        }
+        for rec in reconstructions.values()
+    ]
     return {"map_s": seconds, "models": sorted(models, key=lambda model: -model["frames"])}, reconstructions
 
 
@@ -89,8 +114,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--variants", default="", help="comma-separated mapping variants to run (default: all)")
-    parser.add_argument("--skip-bare", action="store_true", help="leave out the bare recipe's own extraction and mapping")
+    parser.add_argument(
+        "--variants", default="", help="comma-separated mapping variants to run (default: all)"
+    )
+    parser.add_argument(
+        "--skip-bare", action="store_true", help="leave out the bare recipe's own extraction and mapping"
+    )
     parser.add_argument("--json", type=Path, default=RESULTS / "sfm_levers.json")
     args = parser.parse_args()
     import pycolmap
@@ -107,23 +136,33 @@ def main() -> None:
         names = decode(clip, images)
         bare_db, fast_db = work / "bare.db", work / "fast.db"
         if not args.skip_bare:
-            results["bare_features"] = extract_and_match(bare_db, images, names, first_octave=-1, quadratic=True,
-                                                         threads=args.threads)
-            results["bare_map"], _ = mapping(bare_db, images, work / "bare", args.threads, None, relaxed=False)
-        results["octave0_features"] = extract_and_match(fast_db, images, names, first_octave=0, quadratic=False, threads=args.threads)
+            results["bare_features"] = extract_and_match(
+                bare_db, images, names, first_octave=-1, quadratic=True, threads=args.threads
+            )
+            results["bare_map"], _ = mapping(
+                bare_db, images, work / "bare", args.threads, None, relaxed=False
+            )
+        results["octave0_features"] = extract_and_match(
+            fast_db, images, names, first_octave=0, quadratic=False, threads=args.threads
+        )
         # Global BA: COLMAP 4 can leave out points whose frames are already covered by others.
         prune = {"mapper.ba_global_ignore_redundant_points3D": True}
-        variants = {"default": (None, False, {}), "ba_ratio_1.4": (1.4, False, {}),
-                    "ba_ratio_1.4_relaxed_init": (1.4, True, {}), "ba_ratio_2.5_relaxed_init": (2.5, True, {}),
-                    "ba_ratio_1.4_relaxed_init_prune_redundant": (1.4, True, prune),
-                    "ba_ratio_1.4_relaxed_init_global_iter_20": (1.4, True, {"ba_global_max_num_iterations": 20}),
-                    "ba_ratio_1.4_relaxed_init_local_images_4": (1.4, True, {"mapper.ba_local_num_images": 4})}
+        variants = {
+            "default": (None, False, {}),
+            "ba_ratio_1.4": (1.4, False, {}),
+            "ba_ratio_1.4_relaxed_init": (1.4, True, {}),
+            "ba_ratio_2.5_relaxed_init": (2.5, True, {}),
+            "ba_ratio_1.4_relaxed_init_prune_redundant": (1.4, True, prune),
+            "ba_ratio_1.4_relaxed_init_global_iter_20": (1.4, True, {"ba_global_max_num_iterations": 20}),
+            "ba_ratio_1.4_relaxed_init_local_images_4": (1.4, True, {"mapper.ba_local_num_images": 4}),
+        }
         if args.variants:
             variants = {name: variants[name] for name in args.variants.split(",")}
         mapped = {}
         for name, (ratio, relaxed, extra) in variants.items():
-            results[f"map_{name}"], mapped[name] = mapping(fast_db, images, work / name, args.threads, ratio, relaxed,
-                                                           extra)
+            results[f"map_{name}"], mapped[name] = mapping(
+                fast_db, images, work / name, args.threads, ratio, relaxed, extra
+            )
             print(name, json.dumps(results[f"map_{name}"]), flush=True)
         from ghost_tasks.sfm import _Attempt
 
@@ -131,7 +170,10 @@ def main() -> None:
         attempt = _Attempt(chosen, max(rec.num_reg_images() for rec in chosen.values()), 0.0, ())
         started = time.perf_counter()
         refit = _refit(attempt, "SIMPLE_RADIAL_FISHEYE")
-        results["fisheye_refit"] = {"seconds": time.perf_counter() - started, "reprojection_px": refit.reprojection_error}
+        results["fisheye_refit"] = {
+            "seconds": time.perf_counter() - started,
+            "reprojection_px": refit.reprojection_error,
+        }
     for key in ("bare_features", "bare_map", "octave0_features", "fisheye_refit"):
         if key in results:
             print(key, json.dumps(results[key], default=str))

@@ -23,8 +23,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import storage  # noqa: E402
-from storage.schema import LabelRow  # noqa: E402
+import storage
+from storage.schema import LabelRow
 
 VERSION = "bench"
 BUCKET = "ghost-bench"
@@ -52,8 +52,18 @@ def synthetic_samples(count: int, width: int, height: int, seed: int = 0) -> lis
         noise = rng.normal(0, 12, (height, width, 3))
         image = np.clip(base + noise, 0, 255).astype(np.uint8)
         mask = np.zeros((height, width), np.uint8)
-        cv2.fillConvexPoly(mask, np.array([[width // 2 - 40, height], [width // 2 + 40, height],
-                                           [width // 2 + 5 + index % 30, height // 2], [width // 2 - 5, height // 2]]), 255)
+        cv2.fillConvexPoly(
+            mask,
+            np.array(
+                [
+                    [width // 2 - 40, height],
+                    [width // 2 + 40, height],
+                    [width // 2 + 5 + index % 30, height // 2],
+                    [width // 2 - 5, height // 2],
+                ]
+            ),
+            255,
+        )
         samples.append((cv2.imencode(".png", image)[1].tobytes(), cv2.imencode(".png", mask)[1].tobytes()))
     return samples
 
@@ -68,18 +78,40 @@ def fill_store(uri: str, options: dict, samples: list[tuple[bytes, bytes]], chun
     frame_uris, label_uris = [], []
     for start in range(0, len(samples), chunk):
         indices = range(start, min(start + chunk, len(samples)))
-        frame_uris.append(store.write_frame_chunk(video_id, start // chunk, [
-            {"frame_index": i, "timestamp_s": i / 10, "image": samples[i][0]} for i in indices]))
-        label_uris.append(store.write_label_chunk(video_id, VERSION, start // chunk, [
-            LabelRow(frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0,
-                     mask=_mask(samples[i][1]))
-            for i in indices], {}))
+        frame_uris.append(
+            store.write_frame_chunk(
+                video_id,
+                start // chunk,
+                [{"frame_index": i, "timestamp_s": i / 10, "image": samples[i][0]} for i in indices],
+            )
+        )
+        label_uris.append(
+            store.write_label_chunk(
+                video_id,
+                VERSION,
+                start // chunk,
+                [
+                    LabelRow(
+                        frame_index=i,
+                        timestamp_s=i / 10,
+                        status="ok",
+                        camera_height=1.5,
+                        model_id=0,
+                        mask=_mask(samples[i][1]),
+                    )
+                    for i in indices
+                ],
+                {},
+            )
+        )
     store.commit_frames(video_id, {"fps": 10}, frame_uris)
     store.commit_labels(video_id, VERSION, {"bench": True}, {}, label_uris)
     return video_id
 
 
-def measure_store(backend: str, uri: str, options: dict, video_id: str, order: list[int], sample_bytes: float) -> Result:
+def measure_store(
+    backend: str, uri: str, options: dict, video_id: str, order: list[int], sample_bytes: float
+) -> Result:
     store = storage.open_store(uri, options)
     store.stats.reset()
     started = time.perf_counter()
@@ -88,15 +120,30 @@ def measure_store(backend: str, uri: str, options: dict, video_id: str, order: l
         store.read_mask(video_id, VERSION, index)
     elapsed = time.perf_counter() - started
     per_sample = store.stats.bytes_read / len(order)
-    return Result(backend, "store", len(order), len(order) / elapsed, per_sample, sample_bytes, per_sample / sample_bytes)
+    return Result(
+        backend,
+        "store",
+        len(order),
+        len(order) / elapsed,
+        per_sample,
+        sample_bytes,
+        per_sample / sample_bytes,
+    )
 
 
 def measure_files(backend: str, read, order: list[int], sample_bytes: float) -> Result:
     started = time.perf_counter()
     total = sum(len(read(f"frames/{i:06d}.png")) + len(read(f"masks/{i:06d}.png")) for i in order)
     elapsed = time.perf_counter() - started
-    return Result(backend, "png files", len(order), len(order) / elapsed, total / len(order), sample_bytes,
-                  total / len(order) / sample_bytes)
+    return Result(
+        backend,
+        "png files",
+        len(order),
+        len(order) / elapsed,
+        total / len(order),
+        sample_bytes,
+        total / len(order) / sample_bytes,
+    )
 
 
 def main() -> int:
@@ -104,7 +151,9 @@ def main() -> int:
     parser.add_argument("--frames", type=int, default=120)
     parser.add_argument("--size", default="640x360", help="WIDTHxHEIGHT")
     parser.add_argument("--chunk", type=int, default=40, help="frames per shard")
-    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results", "store_read.json"))
+    parser.add_argument(
+        "--out", default=os.path.join(os.path.dirname(__file__), "results", "store_read.json")
+    )
     args = parser.parse_args()
     width, height = (int(value) for value in args.size.split("x"))
 
@@ -138,9 +187,17 @@ def main() -> int:
     try:
         host, port = server.get_host_and_port()
         endpoint = f"http://{host}:{port}"
-        credentials = {"aws_access_key_id": "bench", "aws_secret_access_key": "bench", "region_name": "us-east-1"}
+        credentials = {
+            "aws_access_key_id": "bench",
+            "aws_secret_access_key": "bench",
+            "region_name": "us-east-1",
+        }
         boto3.client("s3", endpoint_url=endpoint, **credentials).create_bucket(Bucket=BUCKET)
-        options = {"key": "bench", "secret": "bench", "client_kwargs": {"endpoint_url": endpoint, "region_name": "us-east-1"}}
+        options = {
+            "key": "bench",
+            "secret": "bench",
+            "client_kwargs": {"endpoint_url": endpoint, "region_name": "us-east-1"},
+        }
         s3_uri = f"s3://{BUCKET}/store"
         video_id = fill_store(s3_uri, options, samples, args.chunk)
         results.append(measure_store("s3 (moto, loopback)", s3_uri, options, video_id, order, sample_bytes))
@@ -148,19 +205,38 @@ def main() -> int:
         for index, (image, mask) in enumerate(samples):
             fs.pipe_file(f"{BUCKET}/png/frames/{index:06d}.png", image)
             fs.pipe_file(f"{BUCKET}/png/masks/{index:06d}.png", mask)
-        results.append(measure_files("s3 (moto, loopback)", lambda rel: fs.cat_file(f"{BUCKET}/png/{rel}"), order, sample_bytes))
+        results.append(
+            measure_files(
+                "s3 (moto, loopback)", lambda rel: fs.cat_file(f"{BUCKET}/png/{rel}"), order, sample_bytes
+            )
+        )
     finally:
         server.stop()
 
-    print(f"{args.frames} samples of {width}x{height}, {args.chunk} per shard, mean sample {sample_bytes / 1024:.1f} KiB")
+    print(
+        f"{args.frames} samples of {width}x{height}, {args.chunk} per shard, mean sample "
+        f"{sample_bytes / 1024:.1f} KiB"
+    )
     print(f"{'backend':22} {'reader':10} {'samples/s':>10} {'KiB/sample':>11} {'read/size':>10}")
     for result in results:
-        print(f"{result.backend:22} {result.reader:10} {result.samples_per_s:10.1f} {result.bytes_per_sample / 1024:11.1f}"
-              f" {result.read_amplification:10.3f}")
+        print(
+            f"{result.backend:22} {result.reader:10} {result.samples_per_s:10.1f} "
+            f"{result.bytes_per_sample / 1024:11.1f}"
+            f" {result.read_amplification:10.3f}"
+        )
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as handle:
-        json.dump({"frames": args.frames, "size": [width, height], "chunk": args.chunk, "target_read_amplification": 1.5,
-                   "results": [asdict(result) for result in results]}, handle, indent=2)
+        json.dump(
+            {
+                "frames": args.frames,
+                "size": [width, height],
+                "chunk": args.chunk,
+                "target_read_amplification": 1.5,
+                "results": [asdict(result) for result in results],
+            },
+            handle,
+            indent=2,
+        )
     print(f"wrote {args.out}")
     worst = max(result.read_amplification for result in results if result.reader == "store")
     return 0 if worst <= 1.5 else 1

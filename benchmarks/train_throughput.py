@@ -30,18 +30,34 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu", help="cpu (default) or cuda")
-    parser.add_argument("--size", default=None, help="training WIDTHxHEIGHT (default 256x128 on CPU, 1280x704 on CUDA)")
-    parser.add_argument("--frame-size", default=None, help="stored frame WIDTHxHEIGHT (default 320x160 on CPU, 1280x720 on CUDA)")
+    parser.add_argument(
+        "--size", default=None, help="training WIDTHxHEIGHT (default 256x128 on CPU, 1280x704 on CUDA)"
+    )
+    parser.add_argument(
+        "--frame-size",
+        default=None,
+        help="stored frame WIDTHxHEIGHT (default 320x160 on CPU, 1280x720 on CUDA)",
+    )
     from ghost_tasks.train.model import ARCHITECTURES, ModelConfig
 
     parser.add_argument("--arch", default=ModelConfig.arch, choices=tuple(ARCHITECTURES))
     parser.add_argument("--batch-size", type=int, default=None, help="default 4 on CPU, 16 on CUDA")
-    parser.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: as ghost train)")
-    parser.add_argument("--steps", type=int, default=None, help="timed batches per figure (default 8 on CPU, 150 on CUDA)")
-    parser.add_argument("--warmup", type=int, default=None, help="untimed batches first (default 2 on CPU, 20 on CUDA)")
+    parser.add_argument(
+        "--workers", type=int, default=None, help="DataLoader workers (default: as ghost train)"
+    )
+    parser.add_argument(
+        "--steps", type=int, default=None, help="timed batches per figure (default 8 on CPU, 150 on CUDA)"
+    )
+    parser.add_argument(
+        "--warmup", type=int, default=None, help="untimed batches first (default 2 on CPU, 20 on CUDA)"
+    )
     parser.add_argument("--frames", type=int, default=96, help="synthetic store frames, cycled through")
-    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
-    parser.add_argument("--loader-only", action="store_true", help="measure the loader only (e.g. 720p decode on a CPU box)")
+    parser.add_argument(
+        "--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)"
+    )
+    parser.add_argument(
+        "--loader-only", action="store_true", help="measure the loader only (e.g. 720p decode on a CPU box)"
+    )
     parser.add_argument("--store", default=None, help="read this store instead of writing a synthetic one")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "train_throughput.json"))
     args = parser.parse_args()
@@ -56,7 +72,9 @@ def main() -> None:
     device = resolve_device(args.device)
     cuda = device.type == "cuda"
     size = parse_size(args.size or ("1280x704" if cuda else "256x128"))
-    frame_size = tuple(int(v) for v in (args.frame_size or ("1280x720" if cuda else "320x160")).lower().split("x"))
+    frame_size = tuple(
+        int(v) for v in (args.frame_size or ("1280x720" if cuda else "320x160")).lower().split("x")
+    )
     batch = args.batch_size or (16 if cuda else 4)
     steps = args.steps or (150 if cuda else 8)
     warmup = args.warmup if args.warmup is not None else (20 if cuda else 2)
@@ -72,8 +90,13 @@ def main() -> None:
 
             start = time.perf_counter()
             half = args.frames // 2
-            store_uri = write_synthetic_store(f"{tmp}/store", {"bench-a": args.frames - half, "bench-b": half}, frame_size)
-            print(f"wrote synthetic store: {args.frames} frames {frame_size[0]}x{frame_size[1]} in {time.perf_counter() - start:.1f}s")
+            store_uri = write_synthetic_store(
+                f"{tmp}/store", {"bench-a": args.frames - half, "bench-b": half}, frame_size
+            )
+            print(
+                f"wrote synthetic store: {args.frames} frames {frame_size[0]}x{frame_size[1]} in "
+                f"{time.perf_counter() - start:.1f}s"
+            )
         from storage import open_store
 
         dataset = ResizedSamples(open_store(store_uri).torch_dataset(), size)
@@ -116,7 +139,9 @@ def main() -> None:
     print(f"wrote {out}")
 
 
-def measure_model(arch: str, device: Any, stream: Iterator, batch: int, steps: int, warmup: int) -> dict[str, Any]:
+def measure_model(
+    arch: str, device: Any, stream: Iterator, batch: int, steps: int, warmup: int
+) -> dict[str, Any]:
     """Compute-only images/s (one resident batch, reused) and train images/s (fresh loader batches)."""
     import torch
 

@@ -30,7 +30,9 @@ def settle(future) -> tuple[Any, str | None]:
 
 
 @flow(name="label-videos")
-def label_videos(store: str, sources: list[str], labeling: LabelSettings, execution: Execution) -> list[VideoRun]:
+def label_videos(
+    store: str, sources: list[str], labeling: LabelSettings, execution: Execution
+) -> list[VideoRun]:
     """Runs on the chosen task runner; the caller publishes the artifacts."""
     logger = get_run_logger()
     config = labeling.model_copy(update={"threads": execution.colmap_threads(labeling)}).to_config()
@@ -54,8 +56,14 @@ def label_videos(store: str, sources: list[str], labeling: LabelSettings, execut
         if done is not None:
             runs[source] = VideoRun(source, "already labeled", summary=done)
             continue
-        chunks = label_chunk.map(unmapped(store), unmapped(ingest_result.video_id), list(ingest_result.chunks),
-                                 unmapped(ingest_result.num_frames), unmapped(config), unmapped(execution.reuse_staged))
+        chunks = label_chunk.map(
+            unmapped(store),
+            unmapped(ingest_result.video_id),
+            list(ingest_result.chunks),
+            unmapped(ingest_result.num_frames),
+            unmapped(config),
+            unmapped(execution.reuse_staged),
+        )
         labeling_now.append((source, ingest_result, chunks))
     commits = {}
     for source, ingest_result, chunks in labeling_now:
@@ -77,12 +85,22 @@ def label_videos(store: str, sources: list[str], labeling: LabelSettings, execut
 
 def label_and_report(store: str, sources: list[str], labeling: LabelSettings, execution: Execution) -> dict:
     """Label on the requested runner, publish the artifacts, return a JSON-able summary."""
-    runs = label_videos.with_options(task_runner=build_task_runner(execution))(store, sources, labeling, execution)
+    runs = label_videos.with_options(task_runner=build_task_runner(execution))(
+        store, sources, labeling, execution
+    )
     label_version = labeling.to_config().label_version
     publish_report(store, label_version, runs)
-    counts = {status: sum(run.status == status for run in runs) for status in ("labeled", "already labeled", "failed")}
+    counts = {
+        status: sum(run.status == status for run in runs)
+        for status in ("labeled", "already labeled", "failed")
+    }
     get_run_logger().info("store %s, version %s: %s", store, label_version, counts)
-    return {"store": store, "label_version": label_version, "counts": counts, "videos": [run.as_dict() for run in runs]}
+    return {
+        "store": store,
+        "label_version": label_version,
+        "counts": counts,
+        "videos": [run.as_dict() for run in runs],
+    }
 
 
 @flow(name="dataset")

@@ -7,7 +7,6 @@ a checkpoint); exactly one is given.
 
 from __future__ import annotations
 
-
 from prefect import flow, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
@@ -37,30 +36,40 @@ def evaluate_against_masks(config: MaskEvalConfig) -> MaskEvalResult:
 def evaluate(config: EvalConfig | None = None, truth: MaskEvalConfig | None = None) -> dict:
     """Score and publish the headline numbers; the full report stays in `report_dir` / `json_path`."""
     if (config is None) == (truth is None):
-        raise GhostError("the evaluate flow takes exactly one of `config` (OpenLaneV2) "
-                         "or `truth` (truth masks)")
+        raise GhostError(
+            "the evaluate flow takes exactly one of `config` (OpenLaneV2) or `truth` (truth masks)"
+        )
     if truth is not None:
         return _publish_mask_evaluation(truth, evaluate_against_masks(truth))
     result = evaluate_predictions(config)
     headline = {key: result.summary.get(key) for key in HEADLINE}
-    create_table_artifact([headline], key="ghost-evaluation", description=f"OpenLaneV2 at {config.openlanev2_root}")
+    create_table_artifact(
+        [headline], key="ghost-evaluation", description=f"OpenLaneV2 at {config.openlanev2_root}"
+    )
     if result.report_path is not None:
         create_markdown_artifact(
-            f"# ghost evaluation\n\nSoft IoU {headline['soft_iou']}, multi-lane {headline['soft_iou_multilane']}.\n\n"
+            f"# ghost evaluation\n\nSoft IoU {headline['soft_iou']}, multi-lane "
+            f"{headline['soft_iou_multilane']}.\n\n"
             f"Report with best and worst frames: `{result.report_path}`",
             key="ghost-evaluation-report",
         )
-    return headline | {"json_path": str(result.json_path) if result.json_path else None,
-                       "report_path": str(result.report_path) if result.report_path else None}
+    return headline | {
+        "json_path": str(result.json_path) if result.json_path else None,
+        "report_path": str(result.report_path) if result.report_path else None,
+    }
 
 
 def _publish_mask_evaluation(config: MaskEvalConfig, result: MaskEvalResult) -> dict:
     """One table row for the model and one per baseline, so the UI shows the comparison."""
     rows = [{"source": "model", "soft_iou": result.soft_iou, "frames": result.frames}]
-    rows += [{"source": name, "soft_iou": values["soft_iou"], "frames": values["frames"]}
-             for name, values in result.baselines.items()]
+    rows += [
+        {"source": name, "soft_iou": values["soft_iou"], "frames": values["frames"]}
+        for name, values in result.baselines.items()
+    ]
     create_table_artifact(rows, key="ghost-evaluation", description=f"truth masks at {config.truth_dir}")
     headline = {key: result.summary.get(key) for key in HEADLINE}
-    return headline | {"baselines": {name: values["soft_iou"] for name, values in result.baselines.items()},
-                       "json_path": str(result.json_path) if result.json_path else None, "report_path": None}
-
+    return headline | {
+        "baselines": {name: values["soft_iou"] for name, values in result.baselines.items()},
+        "json_path": str(result.json_path) if result.json_path else None,
+        "report_path": None,
+    }

@@ -9,7 +9,6 @@ changed `labeling` setting or a new ghost release; with neither, `all` has nothi
 
 from __future__ import annotations
 
-
 from prefect import flow, get_run_logger, task
 from prefect.cache_policies import NO_CACHE
 
@@ -33,7 +32,7 @@ def stored_sources(store: str) -> list[str]:
 def relabel(
     inbox: str,
     store: str,
-    all: bool = False,  # noqa: A002 - the CLI's --all, as the issue names it
+    all: bool = False,
     labeling: LabelSettings = LabelSettings(),
     execution: Execution = Execution(),
 ) -> dict:
@@ -43,6 +42,7 @@ def relabel(
     result = label_and_report(store, sources, labeling, execution)
     if all and not result["counts"]["labeled"] and not result["counts"]["failed"]:
         get_run_logger().warning(
-            "all=True but every video is already at %s: change a labeling setting for a new version", result["label_version"]
+            "all=True but every video is already at %s: change a labeling setting for a new version",
+            result["label_version"],
         )
     return result

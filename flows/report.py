@@ -34,8 +34,12 @@ class VideoRun:
     reason: str | None = None
 
     def as_dict(self) -> dict:
-        return {"source_uri": self.source_uri, "status": self.status, "reason": self.reason,
-                "summary": summary_dict(self.summary) if self.summary else None}
+        return {
+            "source_uri": self.source_uri,
+            "status": self.status,
+            "reason": self.reason,
+            "summary": summary_dict(self.summary) if self.summary else None,
+        }
 
 
 def _name(uri: str) -> str:
@@ -62,10 +66,19 @@ def table_row(run: VideoRun) -> dict:
 
 def _overlay_markdown(store, summary: VideoSummary) -> list[str]:
     rows = store.label_rows(summary.video_id, summary.label_version)
-    ok_frames = [index for index, status in zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist()) if status == "ok"]
+    ok_frames = [
+        index
+        for index, status in zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist())
+        if status == "ok"
+    ]
     if not ok_frames:
         return []
-    picks = sorted({ok_frames[(2 * k + 1) * len(ok_frames) // (2 * OVERLAYS_PER_VIDEO)] for k in range(OVERLAYS_PER_VIDEO)})
+    picks = sorted(
+        {
+            ok_frames[(2 * k + 1) * len(ok_frames) // (2 * OVERLAYS_PER_VIDEO)]
+            for k in range(OVERLAYS_PER_VIDEO)
+        }
+    )
     lines = []
     for frame_index in picks:
         mask_png = store.read_mask(summary.video_id, summary.label_version, frame_index)
@@ -73,14 +86,19 @@ def _overlay_markdown(store, summary: VideoSummary) -> list[str]:
             jpeg = overlay_preview(store.read_frame(summary.video_id, frame_index), mask_png, OVERLAY_WIDTH)
             data = base64.b64encode(jpeg).decode()
             lines.append(f"![{summary.video_id} frame {frame_index}](data:image/jpeg;base64,{data})")
-    return [f"### {_name(summary.source_uri)} (`{summary.video_id}`)", "", " ".join(lines), ""] if lines else []
+    return (
+        [f"### {_name(summary.source_uri)} (`{summary.video_id}`)", "", " ".join(lines), ""] if lines else []
+    )
 
 
 def markdown_report(store_uri: str, label_version: str, runs: list[VideoRun]) -> str:
     from storage import open_store
 
     store = open_store(store_uri)
-    counts = {status: sum(run.status == status for run in runs) for status in ("labeled", "already labeled", "failed")}
+    counts = {
+        status: sum(run.status == status for run in runs)
+        for status in ("labeled", "already labeled", "failed")
+    }
     lines = [
         "# ghost labeling run",
         "",
@@ -108,7 +126,13 @@ def markdown_report(store_uri: str, label_version: str, runs: list[VideoRun]) ->
 @task(name="publish-report", cache_policy=NO_CACHE, **RETRY_OPTIONS)
 def publish_report(store_uri: str, label_version: str, runs: list[VideoRun]) -> None:
     """The run's table and markdown report, under stable keys so the UI keeps their history."""
-    create_table_artifact([table_row(run) for run in runs], key="ghost-label-videos",
-                          description=f"videos of this run, label version {label_version}")
-    create_markdown_artifact(markdown_report(store_uri, label_version, runs), key="ghost-label-report",
-                             description="summary, failures and mask overlays")
+    create_table_artifact(
+        [table_row(run) for run in runs],
+        key="ghost-label-videos",
+        description=f"videos of this run, label version {label_version}",
+    )
+    create_markdown_artifact(
+        markdown_report(store_uri, label_version, runs),
+        key="ghost-label-report",
+        description="summary, failures and mask overlays",
+    )

@@ -39,7 +39,9 @@ def _prefect(*args: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m flows.serve", description=__doc__.splitlines()[0])
     parser.add_argument("--port", type=int, default=4200)
-    parser.add_argument("--pool", default=POOL, help="process work pool the worker serves (default %(default)s)")
+    parser.add_argument(
+        "--pool", default=POOL, help="process work pool the worker serves (default %(default)s)"
+    )
     parser.add_argument("--home", default="./data/prefect", help="PREFECT_HOME: SQLite database and results")
     parser.add_argument("--deploy", action="store_true", help="also register prefect.yaml's deployments")
     args = parser.parse_args(argv)
@@ -62,14 +64,22 @@ def main(argv: list[str] | None = None) -> int:
         if _healthy(api_url):
             print(f"reusing the Prefect server at {api_url}")
         else:
-            children.append(subprocess.Popen(_prefect("server", "start", "--host", HOST, "--port", str(args.port)), env=env))
+            children.append(
+                subprocess.Popen(
+                    _prefect("server", "start", "--host", HOST, "--port", str(args.port)), env=env
+                )
+            )
             deadline = time.monotonic() + STARTUP_S
             while not _healthy(api_url):
                 if children[0].poll() is not None or time.monotonic() > deadline:
                     print(f"ghost: the Prefect server did not come up on {api_url}", file=sys.stderr)
                     return 1
                 time.sleep(1)
-        subprocess.run(_prefect("work-pool", "create", args.pool, "--type", "process", "--overwrite"), env=env, check=True)
+        subprocess.run(
+            _prefect("work-pool", "create", args.pool, "--type", "process", "--overwrite"),
+            env=env,
+            check=True,
+        )
         if args.deploy:
             subprocess.run(_prefect("--no-prompt", "deploy", "--all"), env=env, check=True)
         print(f"UI: http://{HOST}:{args.port}  (export PREFECT_API_URL={api_url} to run flows against it)")

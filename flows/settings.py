@@ -43,9 +43,13 @@ class Execution(BaseModel):
     """Where tasks run and how many at once; none of this changes the labels."""
 
     runner: Literal["threads", "dask", "ray"] = Field("threads", description="task runner")
-    address: str | None = Field(None, description="dask scheduler (tcp://host:8786) or ray address; none: a local cluster")
+    address: str | None = Field(
+        None, description="dask scheduler (tcp://host:8786) or ray address; none: a local cluster"
+    )
     max_workers: int = Field(2, ge=1, description="concurrent tasks (threads, or local cluster workers)")
-    reuse_staged: bool = Field(True, description="reuse chunks an earlier run staged in the store (checked intact there)")
+    reuse_staged: bool = Field(
+        True, description="reuse chunks an earlier run staged in the store (checked intact there)"
+    )
 
     def colmap_threads(self, labeling: LabelSettings) -> int | None:
         """Split this machine's cores between concurrent chunks; remote workers use their own."""

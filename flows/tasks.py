@@ -68,8 +68,12 @@ class ProgressArtifact:
         percent = 100.0 * event.fraction
         now = time.monotonic()
         last_stage, last_percent, last_time = self.sent
-        if (event.stage is last_stage and percent - last_percent < self.step and percent < 100.0
-                and now - last_time < self.heartbeat_s):
+        if (
+            event.stage is last_stage
+            and percent - last_percent < self.step
+            and percent < 100.0
+            and now - last_time < self.heartbeat_s
+        ):
             return
         self.sent = (event.stage, percent, now)
         text = f"{self.description}: {event.stage.value}"
@@ -87,8 +91,15 @@ def ingest(source_uri: str, store_uri: str, frames: FramesConfig) -> pipeline.In
     return pipeline.ingest_video(source_uri, store_uri, frames, ProgressArtifact(f"frames of {source_uri}"))
 
 
-@task(name="committed-labels", task_run_name="committed labels {ingest_result.video_id}", cache_policy=NO_CACHE, **RETRY_OPTIONS)
-def committed_labels(store_uri: str, ingest_result: pipeline.IngestResult, config: LabelConfig) -> pipeline.VideoSummary | None:
+@task(
+    name="committed-labels",
+    task_run_name="committed labels {ingest_result.video_id}",
+    cache_policy=NO_CACHE,
+    **RETRY_OPTIONS,
+)
+def committed_labels(
+    store_uri: str, ingest_result: pipeline.IngestResult, config: LabelConfig
+) -> pipeline.VideoSummary | None:
     """The store is the authority on finished videos: a committed version skips all its chunks."""
     return pipeline.existing_summary(store_uri, ingest_result, config)
 
@@ -102,20 +113,36 @@ def committed_labels(store_uri: str, ingest_result: pipeline.IngestResult, confi
     cache_policy=NO_CACHE,
     **RETRY_OPTIONS,
 )
-def label_chunk(store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig,
-                reuse_staged: bool = True) -> pipeline.ChunkOutcome:
+def label_chunk(
+    store_uri: str,
+    video_id: str,
+    chunk: Chunk,
+    num_frames: int,
+    config: LabelConfig,
+    reuse_staged: bool = True,
+) -> pipeline.ChunkOutcome:
     """SfM, camera height, masks and QC for one chunk; writes an uncommitted label shard."""
     progress = ProgressArtifact(f"{video_id} chunk {chunk.chunk_index}", step=1.0)
-    outcome = pipeline.label_video_chunk(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged)
+    outcome = pipeline.label_video_chunk(
+        store_uri, video_id, chunk, num_frames, config, progress, reuse_staged
+    )
     progress(ProgressEvent(Stage.DONE, 1, 1))
     how = "reused the staged shard of an earlier run" if outcome.reused else f"in {outcome.seconds:.0f} s"
     get_run_logger().info("%s chunk %d: %s %s", video_id, chunk.chunk_index, outcome.counts, how)
     return outcome
 
 
-@task(name="commit-labels", task_run_name="commit {ingest_result.video_id}", cache_policy=NO_CACHE, **RETRY_OPTIONS)
+@task(
+    name="commit-labels",
+    task_run_name="commit {ingest_result.video_id}",
+    cache_policy=NO_CACHE,
+    **RETRY_OPTIONS,
+)
 def commit_labels(
-    store_uri: str, ingest_result: pipeline.IngestResult, config: LabelConfig, outcomes: list[pipeline.ChunkOutcome]
+    store_uri: str,
+    ingest_result: pipeline.IngestResult,
+    config: LabelConfig,
+    outcomes: list[pipeline.ChunkOutcome],
 ) -> pipeline.VideoSummary:
     """All chunk shards of a video become one label version at once (readers never see half)."""
     return pipeline.commit_video_labels(store_uri, ingest_result, config, outcomes)

@@ -31,18 +31,29 @@ def train(config: TrainConfig) -> dict:
     """Train (or finetune with `init`, or continue with `resume`) and show where the checkpoints are."""
     result = train_model(dataclasses.replace(config, store=resolve_store_uri(config.store)))
     metrics = {key: value for key, value in result.metrics.items() if isinstance(value, int | float | str)}
-    create_table_artifact([{"metric": key, "value": value} for key, value in metrics.items()], key="ghost-train-metrics",
-                          description=f"last epoch of {result.run_dir}")
+    create_table_artifact(
+        [{"metric": key, "value": value} for key, value in metrics.items()],
+        key="ghost-train-metrics",
+        description=f"last epoch of {result.run_dir}",
+    )
     create_markdown_artifact(
-        "\n".join([
-            "# ghost training run",
-            "",
-            f"- label version `{result.label_version}`, {result.epochs_done} epoch(s)",
-            f"- best checkpoint `{result.best_checkpoint}`",
-            f"- last checkpoint `{result.last_checkpoint}`",
-            f"- metrics per epoch: `{result.run_dir}/metrics.jsonl`",
-        ]),
+        "\n".join(
+            [
+                "# ghost training run",
+                "",
+                f"- label version `{result.label_version}`, {result.epochs_done} epoch(s)",
+                f"- best checkpoint `{result.best_checkpoint}`",
+                f"- last checkpoint `{result.last_checkpoint}`",
+                f"- metrics per epoch: `{result.run_dir}/metrics.jsonl`",
+            ]
+        ),
         key="ghost-train-report",
     )
-    return {"run_dir": result.run_dir, "best_checkpoint": result.best_checkpoint, "last_checkpoint": result.last_checkpoint,
-            "epochs_done": result.epochs_done, "label_version": result.label_version, "metrics": metrics}
+    return {
+        "run_dir": result.run_dir,
+        "best_checkpoint": result.best_checkpoint,
+        "last_checkpoint": result.last_checkpoint,
+        "epochs_done": result.epochs_done,
+        "label_version": result.label_version,
+        "metrics": metrics,
+    }

@@ -26,21 +26,32 @@ def store_uri_argument(text: str) -> str:
 def add_store_argument(parser: argparse.ArgumentParser) -> None:
     from storage.names import default_store_uri
 
-    parser.add_argument("--store", type=store_uri_argument, default=default_store_uri(),
-                        help="store URI (default: $GHOST_STORE or ./data/store)")
+    parser.add_argument(
+        "--store",
+        type=store_uri_argument,
+        default=default_store_uri(),
+        help="store URI (default: $GHOST_STORE or ./data/store)",
+    )
 
 
 def _with_default(help_text: str, default) -> str:
     return help_text if default is None or "default" in help_text else f"{help_text} (default: {default})"
 
 
-def add_label_arguments(parser: argparse.ArgumentParser,
-                        title: str = "labeling (changes the label version)") -> None:
+def add_label_arguments(
+    parser: argparse.ArgumentParser, title: str = "labeling (changes the label version)"
+) -> None:
     """One flag per labeling setting; values are checked together by `label_config`."""
     group = parser.add_argument_group(title)
     for setting in LABEL_SETTINGS:
-        group.add_argument(setting.flag, dest=setting.name, type=setting.type, choices=setting.choices,
-                           default=setting.default, help=_with_default(setting.help, setting.default))
+        group.add_argument(
+            setting.flag,
+            dest=setting.name,
+            type=setting.type,
+            choices=setting.choices,
+            default=setting.default,
+            help=_with_default(setting.help, setting.default),
+        )
 
 
 def label_values(args: argparse.Namespace) -> dict:
@@ -58,11 +69,13 @@ def add_model_arguments(parser: argparse.ArgumentParser, model, title: str) -> N
             annotation = inner[0]  # X | None
         flag, help_text = "--" + name.replace("_", "-"), _with_default(field.description, field.default)
         if annotation is bool:
-            group.add_argument(flag, dest=name, action=argparse.BooleanOptionalAction, default=field.default,
-                               help=help_text)
+            group.add_argument(
+                flag, dest=name, action=argparse.BooleanOptionalAction, default=field.default, help=help_text
+            )
         elif typing.get_origin(annotation) is typing.Literal:
-            group.add_argument(flag, dest=name, choices=typing.get_args(annotation), default=field.default,
-                               help=help_text)
+            group.add_argument(
+                flag, dest=name, choices=typing.get_args(annotation), default=field.default, help=help_text
+            )
         else:
             group.add_argument(flag, dest=name, type=annotation, default=field.default, help=help_text)
 

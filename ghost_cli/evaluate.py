@@ -7,21 +7,34 @@ import argparse
 import json
 from pathlib import Path
 
-
 # Options that only OpenLaneV2 ground truth reads (the truth masks have their own size).
 OPENLANEV2_ONLY = ("split", "size", "data_dict", "report")
 TRUTH_ONLY = ("store", "label_version")
 
 
 def _add_common(parser: argparse.ArgumentParser, root: argparse._ActionsContainer | None = None) -> None:
-    (root or parser).add_argument("--openlanev2", required=root is None, type=Path, metavar="ROOT",
-                                  help="OpenLaneV2 root holding [split]/[segment]/info/[timestamp].json")
+    (root or parser).add_argument(
+        "--openlanev2",
+        required=root is None,
+        type=Path,
+        metavar="ROOT",
+        help="OpenLaneV2 root holding [split]/[segment]/info/[timestamp].json",
+    )
     parser.add_argument("--split", default=None, help="split folder under ROOT (default val)")
-    parser.add_argument("--size", default=None, metavar="WxH",
-                        help="render ground truth at this size (camera intrinsics rescaled)")
-    parser.add_argument("--data-dict", type=Path, default=None, metavar="JSON",
-                        help="split list limiting the frames (default: ROOT/data_dict_subset_B.json "
-                        "when present, else every segment of the split)")
+    parser.add_argument(
+        "--size",
+        default=None,
+        metavar="WxH",
+        help="render ground truth at this size (camera intrinsics rescaled)",
+    )
+    parser.add_argument(
+        "--data-dict",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help="split list limiting the frames (default: ROOT/data_dict_subset_B.json "
+        "when present, else every segment of the split)",
+    )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -46,20 +59,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     truth = parser.add_mutually_exclusive_group(required=True)
     _add_common(parser, truth)
-    truth.add_argument("--truth", type=Path, metavar="DIR",
-                       help="folder of 0/255 truth masks (ghost export layout)")
-    parser.add_argument("--store", default=None, metavar="URI",
-                        help="with --truth (required): the training store whose labels give the baselines")
-    parser.add_argument("--label-version", default=None,
-                        help="with --truth: store label version for the baselines (default: latest complete)")
+    truth.add_argument(
+        "--truth", type=Path, metavar="DIR", help="folder of 0/255 truth masks (ghost export layout)"
+    )
+    parser.add_argument(
+        "--store",
+        default=None,
+        metavar="URI",
+        help="with --truth (required): the training store whose labels give the baselines",
+    )
+    parser.add_argument(
+        "--label-version",
+        default=None,
+        help="with --truth: store label version for the baselines (default: latest complete)",
+    )
     source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--predictions", type=Path, metavar="DIR",
-                        help="folder of 8-bit probability PNGs named like the ground truth")
+    source.add_argument(
+        "--predictions",
+        type=Path,
+        metavar="DIR",
+        help="folder of 8-bit probability PNGs named like the ground truth",
+    )
     source.add_argument("--checkpoint", type=Path, metavar="CKPT", help="a ghost train checkpoint")
-    parser.add_argument("--device", default="auto", help="model device for --checkpoint (default %(default)s)")
+    parser.add_argument(
+        "--device", default="auto", help="model device for --checkpoint (default %(default)s)"
+    )
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the metrics JSON here")
-    parser.add_argument("--report", type=Path, default=None, metavar="DIR",
-                        help="write report.md, per_frame.csv and best/worst overlays here")
+    parser.add_argument(
+        "--report",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write report.md, per_frame.csv and best/worst overlays here",
+    )
     parser.set_defaults(func=run_evaluate)
 
 
@@ -79,7 +111,9 @@ def run_eval_gt(args: argparse.Namespace) -> int:
     from ghost_tasks.evaluate import GroundTruthExportConfig, export_ground_truth
 
     result = export_ground_truth(
-        GroundTruthExportConfig(args.openlanev2, args.out, _size(args), args.data_dict, _ground_truth_config(args))
+        GroundTruthExportConfig(
+            args.openlanev2, args.out, _size(args), args.data_dict, _ground_truth_config(args)
+        )
     )
     print(f"{result.frames} masks, {result.skipped} frames skipped -> {result.index_path}")
     return 0

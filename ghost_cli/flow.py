@@ -32,24 +32,31 @@ def register(subparsers) -> None:
     flow_parser = subparsers.add_parser("flow", help="run a Prefect flow: dataset, relabel, train, evaluate")
     flows = flow_parser.add_subparsers(dest="flow_command", required=True)
     flow_parser.set_defaults(func=run)
-    for name, text in (("dataset", "label videos and/or an inbox into a store"),
-                       ("relabel", "label inbox videos the store lacks at the current label version")):
+    for name, text in (
+        ("dataset", "label videos and/or an inbox into a store"),
+        ("relabel", "label inbox videos the store lacks at the current label version"),
+    ):
         parser = flows.add_parser(name, help=text, description=text)
         add_store_argument(parser)
         if name == "dataset":
-            parser.add_argument("--inputs", nargs="*", default=[], metavar="URI",
-                                help="video files or image folders")
+            parser.add_argument(
+                "--inputs", nargs="*", default=[], metavar="URI", help="video files or image folders"
+            )
             parser.add_argument("--inbox", default=None, help=INBOX_HELP)
         else:
             parser.add_argument("--inbox", required=True, help=INBOX_HELP)
-            parser.add_argument("--all", action="store_true",
-                                help="also every video in the store (for a new label version)")
+            parser.add_argument(
+                "--all", action="store_true", help="also every video in the store (for a new label version)"
+            )
         add_label_arguments(parser)
         add_model_arguments(parser, Execution, "execution")
     for name in ("train", "evaluate"):
         parser = flows.add_parser(name, help=f"run the {name} flow", description=f"run the {name} flow")
-        parser.add_argument("config",
-                            help="the flow's config as JSON (TrainConfig / EvalConfig fields, or MaskEvalConfig fields with truth_dir) or @file.json")
+        parser.add_argument(
+            "config",
+            help="the flow's config as JSON (TrainConfig / EvalConfig fields, or MaskEvalConfig fields "
+            "with truth_dir) or @file.json",
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -74,18 +81,22 @@ def run(args: argparse.Namespace) -> int:
     if args.flow_command == "dataset":
         from flows.dataset import dataset
 
-        result = dataset(store=args.store, inputs=args.inputs, inbox=args.inbox, labeling=labeling,
-                         execution=execution)
+        result = dataset(
+            store=args.store, inputs=args.inputs, inbox=args.inbox, labeling=labeling, execution=execution
+        )
     else:
         from flows.relabel import relabel
 
-        result = relabel(inbox=args.inbox, store=args.store, all=args.all, labeling=labeling,
-                         execution=execution)
+        result = relabel(
+            inbox=args.inbox, store=args.store, all=args.all, labeling=labeling, execution=execution
+        )
     for video in result["videos"]:
         line = f"{video['source_uri']}: {video['status']}"
         if video["summary"]:
             line += f", {video['summary']['frames']} frames, yield {video['summary']['yield']:.1%}"
         print(line + (f" ({video['reason']})" if video["reason"] else ""))
-    print(f"store: {result['store']}, label version {result['label_version']}"
-          f" (inspect: ghost store info --store {result['store']}; UI: docs/orchestration.md)")
+    print(
+        f"store: {result['store']}, label version {result['label_version']}"
+        f" (inspect: ghost store info --store {result['store']}; UI: docs/orchestration.md)"
+    )
     return 1 if result["counts"]["failed"] else 0

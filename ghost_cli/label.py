@@ -16,8 +16,9 @@ logger = logging.getLogger(__name__)
 
 def register(subparsers) -> None:
     label = subparsers.add_parser("label", help="label videos or image folders into the store")
-    label.add_argument("inputs", nargs="+", metavar="INPUT",
-                       help="video files or image folders (any fsspec URL)")
+    label.add_argument(
+        "inputs", nargs="+", metavar="INPUT", help="video files or image folders (any fsspec URL)"
+    )
     add_store_argument(label)
     add_label_arguments(label)
     label.set_defaults(func=run_label)
@@ -26,10 +27,16 @@ def register(subparsers) -> None:
     add_store_argument(export)
     export.add_argument("--out", required=True, help="output folder")
     export.add_argument("--label-version", default=None, help="label version (default: latest complete)")
-    export.add_argument("--skip-damaged", action="store_true",
-                        help="leave out masks in damaged shards (listed in OUT/damaged.txt)")
-    export.add_argument("--frames", action="store_true",
-                        help="also write OUT/<video>/frames/<frame> for each mask (a truth set for ghost evaluate --truth)")
+    export.add_argument(
+        "--skip-damaged",
+        action="store_true",
+        help="leave out masks in damaged shards (listed in OUT/damaged.txt)",
+    )
+    export.add_argument(
+        "--frames",
+        action="store_true",
+        help="also write OUT/<video>/frames/<frame> for each mask (a truth set for ghost evaluate --truth)",
+    )
     export.set_defaults(func=run_export)
 
 
@@ -87,8 +94,11 @@ def run_label(args: argparse.Namespace) -> int:
         bars.close()
         counts = ", ".join(f"{key} {value}" for key, value in summary.counts.items() if value)
         state = "already labeled" if summary.reused else f"{summary.seconds:.0f}s"
-        print(f"{source}: video {summary.video_id}, {summary.frames} frames ({counts}), yield {summary.yield_:.1%}, "
-              f"{summary.models} model(s), version {summary.label_version} [{state}]")
+        print(
+            f"{source}: video {summary.video_id}, {summary.frames} frames ({counts}), yield "
+            f"{summary.yield_:.1%}, "
+            f"{summary.models} model(s), version {summary.label_version} [{state}]"
+        )
     print(f"store: {store_uri}")
     return 1 if failures else 0
 
@@ -98,7 +108,8 @@ def run_export(args: argparse.Namespace) -> int:
     from storage.maintenance import export
 
     store = open_store(args.store)
-    written = export(store, args.out, version=args.label_version, skip_damaged=args.skip_damaged,
-                     frames=args.frames)
+    written = export(
+        store, args.out, version=args.label_version, skip_damaged=args.skip_damaged, frames=args.frames
+    )
     print(f"exported {len(written)} files to {args.out}")
     return 0

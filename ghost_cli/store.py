@@ -6,29 +6,34 @@ import argparse
 
 
 def _info(args: argparse.Namespace) -> int:
-    import storage  # noqa: PLC0415
-    from storage.maintenance import info  # noqa: PLC0415
+    import storage
+    from storage.maintenance import info
 
     summary = info(storage.open_store(args.store))
     print(f"store     {summary['uri']}")
     print(f"videos    {summary['videos']}")
     print(f"frames    {summary['frames']}")
-    print(f"size      {_size(summary['bytes'])} in {summary['files']} files"
-          f" ({summary['orphan_files']} orphan files, {_size(summary['orphan_bytes'])}; see `ghost store gc`)")
+    print(
+        f"size      {_size(summary['bytes'])} in {summary['files']} files"
+        f" ({summary['orphan_files']} orphan files, {_size(summary['orphan_bytes'])}; see `ghost store gc`)"
+    )
     if not summary["label_versions"]:
         print("labels    none")
     for version in summary["label_versions"]:
         state = "complete" if version["complete"] else "partial"
         latest = "  (latest)" if version["version"] == summary["latest_version"] else ""
         statuses = ", ".join(f"{name} {count}" for name, count in sorted(version["statuses"].items()))
-        print(f"labels    {version['version']}  {state}, {version['videos']} videos, {version['frames']} frames,"
-              f" yield {version['yield']:.1%} [{statuses}]  created {version['created_at']}{latest}")
+        print(
+            f"labels    {version['version']}  {state}, {version['videos']} videos, {version['frames']} "
+            "frames,"
+            f" yield {version['yield']:.1%} [{statuses}]  created {version['created_at']}{latest}"
+        )
     return 0
 
 
 def _verify(args: argparse.Namespace) -> int:
-    import storage  # noqa: PLC0415
-    from storage.maintenance import verify  # noqa: PLC0415
+    import storage
+    from storage.maintenance import verify
 
     store = storage.open_store(args.store)
     problems = verify(store)
@@ -39,8 +44,8 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _gc(args: argparse.Namespace) -> int:
-    import storage  # noqa: PLC0415
-    from storage.maintenance import gc  # noqa: PLC0415
+    import storage
+    from storage.maintenance import gc
 
     store = storage.open_store(args.store)
     removed = gc(store, older_than_s=args.older_than)
@@ -59,8 +64,8 @@ def _size(count: int) -> str:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from ghost_cli.arguments import add_store_argument  # noqa: PLC0415
-    from storage.names import GC_GRACE_S  # noqa: PLC0415 (light: no pyarrow)
+    from ghost_cli.arguments import add_store_argument
+    from storage.names import GC_GRACE_S
 
     parser = subparsers.add_parser("store", help="inspect, verify and clean a shard store")
     commands = parser.add_subparsers(dest="store_command", required=True)
@@ -74,6 +79,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         command.set_defaults(func=handler)
         if name == "gc":
             command.add_argument(
-                "--older-than", type=float, default=GC_GRACE_S, metavar="SECONDS",
-                help=f"only remove files older than this (default {GC_GRACE_S:g}: spares writers still running)",
+                "--older-than",
+                type=float,
+                default=GC_GRACE_S,
+                metavar="SECONDS",
+                help=f"only remove files older than this (default {GC_GRACE_S:g}: "
+                "spares writers still running)",
             )

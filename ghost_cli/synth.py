@@ -11,7 +11,6 @@ from ghost_tasks.errors import GhostError
 logger = logging.getLogger(__name__)
 
 
-
 def register(subparsers: argparse._SubParsersAction) -> None:
     from ghost_tasks.synth import TURNS, SynthConfig
 
@@ -35,7 +34,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ("--seed", "S", int, defaults.seed, "scene randomness"),
     )
     for flag, metavar, kind, default, text in options:
-        parser.add_argument(flag, metavar=metavar, type=kind, default=default, help=f"{text} (default: %(default)s)")
+        parser.add_argument(
+            flag, metavar=metavar, type=kind, default=default, help=f"{text} (default: %(default)s)"
+        )
     parser.add_argument(
         "--turn", choices=TURNS, default=defaults.turn, help="path shape (default: %(default)s)"
     )
@@ -44,10 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_synth(args: argparse.Namespace) -> int:
-    from ghost_tasks.synth import SynthConfig
-    from ghost_tasks.synth import write_synthetic_clip
-
     from ghost_tasks.config import parse_size
+    from ghost_tasks.synth import SynthConfig, write_synthetic_clip
 
     size = parse_size(args.size)
     if size is None:

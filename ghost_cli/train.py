@@ -20,36 +20,75 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Train UNet-ResNet34 or SegFormer on the asymmetric loss. Pre-train: defaults. "
         "Finetune: --init CKPT --lr 1e-5 --epochs 10. From scratch: no --init.",
     )
-    p.add_argument("--store", required=True, type=store_uri_argument, help="store URI (path, s3://..., memory://...)")
-    p.add_argument("--label-version", default=None, help="label version to train on (default: latest complete)")
+    p.add_argument(
+        "--store", required=True, type=store_uri_argument, help="store URI (path, s3://..., memory://...)"
+    )
+    p.add_argument(
+        "--label-version", default=None, help="label version to train on (default: latest complete)"
+    )
     p.add_argument("--run-dir", required=True, help="folder for metrics.jsonl, last.pt, best.pt")
     p.add_argument("--epochs", type=int, default=defaults.epochs, help=f"(default {defaults.epochs}, paper)")
-    p.add_argument("--lr", type=float, default=defaults.lr, help=f"Adam learning rate (default {defaults.lr:g}, paper)")
-    p.add_argument("--size", default="x".join(map(str, defaults.size)), help="WIDTHxHEIGHT, multiples of 32 (default %(default)s, paper)")
-    p.add_argument("--arch", default=defaults.model.arch, choices=tuple(ARCHITECTURES),
-                   help="; ".join(f"{name}: {arch.about}" for name, arch in ARCHITECTURES.items())
-                   + " (default %(default)s)")
+    p.add_argument(
+        "--lr", type=float, default=defaults.lr, help=f"Adam learning rate (default {defaults.lr:g}, paper)"
+    )
+    p.add_argument(
+        "--size",
+        default="x".join(map(str, defaults.size)),
+        help="WIDTHxHEIGHT, multiples of 32 (default %(default)s, paper)",
+    )
+    p.add_argument(
+        "--arch",
+        default=defaults.model.arch,
+        choices=tuple(ARCHITECTURES),
+        help="; ".join(f"{name}: {arch.about}" for name, arch in ARCHITECTURES.items())
+        + " (default %(default)s)",
+    )
     p.add_argument("--device", default=defaults.device, help="auto, cpu or cuda (default %(default)s)")
-    p.add_argument("--init", default=None, metavar="CHECKPOINT", help="start from this checkpoint's weights (finetuning)")
-    p.add_argument("--no-pretrained", action="store_true", help="random encoder init instead of ImageNet weights")
-    p.add_argument("--encoder-weights", default=None, metavar="FILE", help="ImageNet encoder weights file (default: HF / torch hub cache)")
+    p.add_argument(
+        "--init", default=None, metavar="CHECKPOINT", help="start from this checkpoint's weights (finetuning)"
+    )
+    p.add_argument(
+        "--no-pretrained", action="store_true", help="random encoder init instead of ImageNet weights"
+    )
+    p.add_argument(
+        "--encoder-weights",
+        default=None,
+        metavar="FILE",
+        help="ImageNet encoder weights file (default: HF / torch hub cache)",
+    )
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR/last.pt")
     p.add_argument("--batch-size", type=int, default=defaults.batch_size, help="(default %(default)s)")
-    p.add_argument("--workers", type=int, default=None, help="DataLoader workers (default: min(16, cpus-1) on CUDA, 0 on CPU)")
-    p.add_argument("--max-steps", type=int, default=None, help="cap train and val batches per epoch (smoke runs)")
-    p.add_argument("--skip-damaged", action="store_true", help="train around samples in damaged shards (each logged)")
-    p.add_argument("--statuses", default=",".join(defaults.statuses),
-                   help="label statuses to train on, e.g. ok,stationary (non-ok frames train as empty masks; "
-                   "default %(default)s)")
-    p.add_argument("--photometric", type=float, default=defaults.photometric,
-                   help="brightness/contrast/saturation jitter strength, 0 = off (default %(default)s)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="DataLoader workers (default: min(16, cpus-1) on CUDA, 0 on CPU)",
+    )
+    p.add_argument(
+        "--max-steps", type=int, default=None, help="cap train and val batches per epoch (smoke runs)"
+    )
+    p.add_argument(
+        "--skip-damaged", action="store_true", help="train around samples in damaged shards (each logged)"
+    )
+    p.add_argument(
+        "--statuses",
+        default=",".join(defaults.statuses),
+        help="label statuses to train on, e.g. ok,stationary (non-ok frames train as empty masks; "
+        "default %(default)s)",
+    )
+    p.add_argument(
+        "--photometric",
+        type=float,
+        default=defaults.photometric,
+        help="brightness/contrast/saturation jitter strength, 0 = off (default %(default)s)",
+    )
     p.set_defaults(func=run_train)
 
     p = subparsers.add_parser(
         "predict",
         help="write path probability masks for an image, a folder or a video",
-        description="Writes p x 255 as 8-bit PNG per frame into OUT; --overlay adds the frame with the mask in red "
-        "(a video for a video).",
+        description="Writes p x 255 as 8-bit PNG per frame into OUT; --overlay adds the frame with the mask "
+        "in red (a video for a video).",
     )
     p.add_argument("input", help="image, folder of images, or video file")
     p.add_argument("--checkpoint", required=True, help="a ghost train checkpoint (best.pt / last.pt)")
@@ -67,7 +106,9 @@ def run_train(args: argparse.Namespace) -> int:
         store=args.store,
         run_dir=args.run_dir,
         label_version=args.label_version,
-        model=ModelConfig(arch=args.arch, pretrained=not args.no_pretrained, encoder_weights=args.encoder_weights),
+        model=ModelConfig(
+            arch=args.arch, pretrained=not args.no_pretrained, encoder_weights=args.encoder_weights
+        ),
         epochs=args.epochs,
         lr=args.lr,
         size=parse_size(args.size),

@@ -41,9 +41,7 @@ class Camera:
 
     def __post_init__(self) -> None:
         if self.model not in MODEL_PARAMS:
-            raise GhostError(
-                f"unknown camera model {self.model!r}; choose one of {', '.join(MODEL_PARAMS)}"
-            )
+            raise GhostError(f"unknown camera model {self.model!r}; choose one of {', '.join(MODEL_PARAMS)}")
         if len(self.params) != len(MODEL_PARAMS[self.model]):
             raise GhostError(
                 f"camera model {self.model} takes {len(MODEL_PARAMS[self.model])} parameters "

@@ -131,7 +131,12 @@ def _read_video(path: Path, config: FramesConfig) -> Iterator[Frame]:
         declared = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
         source_fps = capture.get(cv2.CAP_PROP_FPS) or 0.0
         if source_fps and config.fps > source_fps + 1e-6:
-            logger.info("%s: source has %.2f fps, below the requested %.2f; keeping every frame", path, source_fps, config.fps)
+            logger.info(
+                "%s: source has %.2f fps, below the requested %.2f; keeping every frame",
+                path,
+                source_fps,
+                config.fps,
+            )
         sampler = TimestampSampler(config.fps)
         decoded = 0
         frame_index = 0
@@ -140,7 +145,11 @@ def _read_video(path: Path, config: FramesConfig) -> Iterator[Frame]:
             if not ok:
                 break
             position_ms = capture.get(cv2.CAP_PROP_POS_MSEC)
-            timestamp = position_ms / 1000.0 if position_ms > 0 or decoded == 0 else decoded / (source_fps or config.fps)
+            timestamp = (
+                position_ms / 1000.0
+                if position_ms > 0 or decoded == 0
+                else decoded / (source_fps or config.fps)
+            )
             decoded += 1
             if not sampler.keep(timestamp):
                 continue
@@ -158,13 +167,21 @@ def plan_chunks(num_frames: int, config: FramesConfig) -> list[Chunk]:
     """Units of `chunk_frames` owned frames, `chunk_warmup` frames before and `chunk_overlap` after."""
     if config.chunk_overlap < 0 or config.chunk_warmup < 0 or config.chunk_frames <= 0:
         raise InputError("chunk_frames must be positive, chunk_overlap and chunk_warmup non-negative")
-    owned = [[own_start, min(own_start + config.chunk_frames, num_frames)]
-             for own_start in range(0, num_frames, config.chunk_frames)]
+    owned = [
+        [own_start, min(own_start + config.chunk_frames, num_frames)]
+        for own_start in range(0, num_frames, config.chunk_frames)
+    ]
     # A tiny tail cannot be reconstructed alone: the unit before it owns it too.
     if len(owned) > 1 and owned[-1][1] - owned[-1][0] < config.min_frames:
         tail_stop = owned.pop()[1]
         owned[-1][1] = tail_stop
     return [
-        Chunk(index, max(own_start - config.chunk_warmup, 0), own_start, own_stop, min(own_stop + config.chunk_overlap, num_frames))
+        Chunk(
+            index,
+            max(own_start - config.chunk_warmup, 0),
+            own_start,
+            own_stop,
+            min(own_stop + config.chunk_overlap, num_frames),
+        )
         for index, (own_start, own_stop) in enumerate(owned)
     ]

@@ -216,9 +216,7 @@ def rasterize_ribbon(
             arclength = np.concatenate([[0.0], np.cumsum(steps)])
             new_steps = np.linalg.norm(np.diff(resampled, axis=0), axis=1)
             new_arclength = np.concatenate([[0.0], np.cumsum(new_steps)])
-            down = np.stack(
-                [np.interp(new_arclength, arclength, down[:, k]) for k in range(3)], axis=1
-            )
+            down = np.stack([np.interp(new_arclength, arclength, down[:, k]) for k in range(3)], axis=1)
             down = down / np.linalg.norm(down, axis=1, keepdims=True)
         else:
             down = np.broadcast_to(down[0], resampled.shape)

@@ -18,8 +18,8 @@ from ghost_tasks.config import LabelConfig
 from ghost_tasks.frames import Chunk
 from ghost_tasks.keyframes import select_keyframes
 from ghost_tasks.masks import FutureTrack, ends_below_view, future_track, render_trajectory_mask
-from ghost_tasks.qc import classify_before_mask, classify_mask
 from ghost_tasks.progress import Progress, ProgressEvent, Stage
+from ghost_tasks.qc import classify_before_mask, classify_mask
 from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct
 
 logger = logging.getLogger(__name__)
@@ -83,7 +83,9 @@ def label_chunk(
     keyframe_of[chunk.start : chunk.stop] = keyframe_local
     keyframes = sorted(set(int(index) for index in keyframe_local))
     report(Stage.SFM)
-    logger.info("chunk %d: sfm on %d keyframes of %d frames", chunk.chunk_index, len(keyframes), len(frame_indices))
+    logger.info(
+        "chunk %d: sfm on %d keyframes of %d frames", chunk.chunk_index, len(keyframes), len(frame_indices)
+    )
     image_dir = frame_paths[0].parent
     names = [frame_paths[index - chunk.start].name for index in keyframes]
     try:

@@ -34,7 +34,9 @@ def overlay_preview(frame_png: bytes, mask_png: bytes, width: int) -> bytes:
     frame = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
     mask = cv2.resize(mask, (width, height), interpolation=cv2.INTER_NEAREST)
     blended = overlay_red(frame[..., ::-1], (mask > 0).astype(np.float32))[..., ::-1]
-    ok, encoded = cv2.imencode(".jpg", np.ascontiguousarray(blended), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    ok, encoded = cv2.imencode(
+        ".jpg", np.ascontiguousarray(blended), [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY]
+    )
     if not ok:
         raise InputError("overlay preview: JPEG encoding failed")
     return encoded.tobytes()

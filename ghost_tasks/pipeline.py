@@ -66,10 +66,12 @@ class ChunkOutcome:
         return {"bounds": chunk_bounds(chunk), "outcome": values}
 
     @classmethod
-    def from_chunk_meta(cls, video_id: str, chunk: Chunk, shard_uri: str, meta: dict) -> "ChunkOutcome":
+    def from_chunk_meta(cls, video_id: str, chunk: Chunk, shard_uri: str, meta: dict) -> ChunkOutcome:
         values = dict(meta["outcome"])
         values["notes"] = tuple(values.get("notes", ()))
-        return cls(video_id=video_id, chunk_index=chunk.chunk_index, shard_uri=shard_uri, reused=True, **values)
+        return cls(
+            video_id=video_id, chunk_index=chunk.chunk_index, shard_uri=shard_uri, reused=True, **values
+        )
 
 
 def chunk_bounds(chunk: Chunk) -> list[int]:
@@ -114,10 +116,14 @@ def ingest_video(
     store = open_store(store_uri)
     with local_source(source_uri) as local_path:
         content_sha256 = content_digest(local_path)
-        video_id = video_id_from_digest(_frames_digest(content_sha256, config), local_path.stem or local_path.name)
+        video_id = video_id_from_digest(
+            _frames_digest(content_sha256, config), local_path.stem or local_path.name
+        )
         if store.has_frames(video_id):
             num_frames = int(store.video_meta(video_id)["num_frames"])
-            return IngestResult(video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), True)
+            return IngestResult(
+                video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), True
+            )
         expected = _expected_frames(local_path, config)
         shard_uris: list[str] = []
         buffer: list[dict] = []
@@ -125,8 +131,13 @@ def ingest_video(
         num_frames = 0
         for frame in read_frames(local_path, config):
             height, width = frame.image.shape[:2]
-            buffer.append({"frame_index": frame.frame_index, "timestamp_s": frame.timestamp_s,
-                           "image": encode_frame(frame.image, config)})
+            buffer.append(
+                {
+                    "frame_index": frame.frame_index,
+                    "timestamp_s": frame.timestamp_s,
+                    "image": encode_frame(frame.image, config),
+                }
+            )
             num_frames += 1
             progress(ProgressEvent(Stage.FRAMES, num_frames, max(expected, num_frames)))
             if len(buffer) == FRAMES_PER_SHARD:
@@ -135,7 +146,10 @@ def ingest_video(
         if buffer:
             shard_uris.append(store.write_frame_chunk(video_id, len(shard_uris), buffer))
         if num_frames < config.min_frames:
-            raise InputError(f"{source_uri}: too few frames ({num_frames} < {config.min_frames} after sampling at {config.fps:g} fps)")
+            raise InputError(
+                f"{source_uri}: too few frames ({num_frames} < {config.min_frames} after sampling at "
+                f"{config.fps:g} fps)"
+            )
         meta = {
             "source_uri": str(source_uri),
             "source_name": local_path.name,
@@ -146,7 +160,9 @@ def ingest_video(
             "num_frames": num_frames,
         }
         store.commit_frames(video_id, meta, shard_uris)
-    return IngestResult(video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), False)
+    return IngestResult(
+        video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), False
+    )
 
 
 def encode_frame(image, config: FramesConfig) -> bytes:
@@ -158,7 +174,9 @@ def encode_frame(image, config: FramesConfig) -> bytes:
     else:
         raise GhostError(f"frame format must be jpeg or png, got {config.image_format!r}")
     if not ok:
-        raise InputError(f"a {image.shape[1]}x{image.shape[0]} frame could not be encoded as {config.image_format}")
+        raise InputError(
+            f"a {image.shape[1]}x{image.shape[0]} frame could not be encoded as {config.image_format}"
+        )
     return encoded.tobytes()
 
 
@@ -177,8 +195,13 @@ def _expected_frames(path: Path, config: FramesConfig) -> int:
 
 
 def label_video_chunk(
-    store_uri: str, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig,
-    progress: Progress = no_progress, reuse_staged: bool = True,
+    store_uri: str,
+    video_id: str,
+    chunk: Chunk,
+    num_frames: int,
+    config: LabelConfig,
+    progress: Progress = no_progress,
+    reuse_staged: bool = True,
 ) -> ChunkOutcome:
     """Label one chunk from the store's frames and write its (uncommitted) label shard.
 
@@ -189,16 +212,22 @@ def label_video_chunk(
 
     store = open_store(store_uri)
     if reuse_staged:
-        staged = store.staged_label_chunk(video_id, config.label_version, chunk.chunk_index, chunk_bounds(chunk))
+        staged = store.staged_label_chunk(
+            video_id, config.label_version, chunk.chunk_index, chunk_bounds(chunk)
+        )
         if staged is not None:
             outcome = ChunkOutcome.from_chunk_meta(video_id, chunk, *staged)
-            logger.info("%s chunk %d: reusing staged shard %s", video_id, chunk.chunk_index, outcome.shard_uri)
+            logger.info(
+                "%s chunk %d: reusing staged shard %s", video_id, chunk.chunk_index, outcome.shard_uri
+            )
             return outcome
     started = time.perf_counter()
     _check_scratch(store.frame_bytes(video_id, chunk.start, chunk.stop), chunk)
     with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{chunk.chunk_index}-") as scratch:
         frames_dir = Path(scratch) / "frames"
-        paths = [Path(path) for path in store.materialize_frames(video_id, chunk.start, chunk.stop, frames_dir)]
+        paths = [
+            Path(path) for path in store.materialize_frames(video_id, chunk.start, chunk.stop, frames_dir)
+        ]
         result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, progress)
         frame_table = store.frames(video_id)
         timestamps = dict(zip(frame_table["frame_index"].to_pylist(), frame_table["timestamp_s"].to_pylist()))
@@ -225,14 +254,17 @@ def label_video_chunk(
             chunk_index=chunk.chunk_index,
             shard_uri="",
             counts={status: counts.get(status, 0) for status in STATUSES},
-            camera_heights={f"{chunk.chunk_index}/{key}": value.camera_height for key, value in result.heights.items()},
+            camera_heights={
+                f"{chunk.chunk_index}/{key}": value.camera_height for key, value in result.heights.items()
+            },
             camera_model=result.sfm.camera_model,
             notes=result.sfm.notes,
             seconds=time.perf_counter() - started,
             stage_seconds=dict(result.stage_seconds),
         )
-        shard_uri = store.write_label_chunk(video_id, config.label_version, chunk.chunk_index, rows, model_files,
-                                            outcome.as_chunk_meta(chunk))
+        shard_uri = store.write_label_chunk(
+            video_id, config.label_version, chunk.chunk_index, rows, model_files, outcome.as_chunk_meta(chunk)
+        )
     return replace(outcome, shard_uri=shard_uri)
 
 
@@ -245,13 +277,19 @@ def _check_scratch(frame_bytes: int, chunk: Chunk) -> None:
     needed = frame_bytes + SFM_SCRATCH_BYTES_PER_FRAME * (chunk.stop - chunk.start)
     free = shutil.disk_usage(folder).free
     if free < needed:
-        raise StorageFull(f"no space left for scratch in {folder}: unit {chunk.chunk_index} "
-                          f"(frames {chunk.start}-{chunk.stop - 1}) needs about {needed:,} bytes, {free:,} free "
-                          f"(set TMPDIR to a larger disk)")
+        raise StorageFull(
+            f"no space left for scratch in {folder}: unit {chunk.chunk_index} "
+            f"(frames {chunk.start}-{chunk.stop - 1}) needs about {needed:,} bytes, {free:,} free "
+            f"(set TMPDIR to a larger disk)"
+        )
 
 
 def commit_video_labels(
-    store_uri: str, ingest: IngestResult, config: LabelConfig, outcomes: list[ChunkOutcome], seconds: float = 0.0
+    store_uri: str,
+    ingest: IngestResult,
+    config: LabelConfig,
+    outcomes: list[ChunkOutcome],
+    seconds: float = 0.0,
 ) -> VideoSummary:
     """Commit all chunk shards of a video as one label version, with its QC summary."""
     from storage import open_store
@@ -270,12 +308,18 @@ def commit_video_labels(
         "seconds": seconds or sum(outcome.seconds for outcome in outcomes),
     }
     manifest_uri = store.commit_labels(
-        ingest.video_id, config.label_version, config.version_dict(), summary, [outcome.shard_uri for outcome in outcomes]
+        ingest.video_id,
+        config.label_version,
+        config.version_dict(),
+        summary,
+        [outcome.shard_uri for outcome in outcomes],
     )
     return _summary_from(ingest, config.label_version, summary, manifest_uri, reused=False)
 
 
-def _summary_from(ingest: IngestResult, version: str, summary: dict, manifest_uri: str, reused: bool) -> VideoSummary:
+def _summary_from(
+    ingest: IngestResult, version: str, summary: dict, manifest_uri: str, reused: bool
+) -> VideoSummary:
     return VideoSummary(
         video_id=ingest.video_id,
         source_uri=ingest.source_uri,
@@ -303,14 +347,19 @@ def existing_summary(store_uri: str, ingest: IngestResult, config: LabelConfig) 
     return _summary_from(ingest, config.label_version, summary, store.uri, reused=True)
 
 
-def label_video(source_uri: str, store_uri: str, config: LabelConfig, progress: Progress = no_progress) -> VideoSummary:
+def label_video(
+    source_uri: str, store_uri: str, config: LabelConfig, progress: Progress = no_progress
+) -> VideoSummary:
     """Ingest, label every chunk in turn, and commit: the CLI's path through one video."""
     started = time.perf_counter()
     ingest = ingest_video(source_uri, store_uri, config.frames, progress)
     done = existing_summary(store_uri, ingest, config)
     if done is not None:
         return done
-    outcomes = [label_video_chunk(store_uri, ingest.video_id, chunk, ingest.num_frames, config, progress) for chunk in ingest.chunks]
+    outcomes = [
+        label_video_chunk(store_uri, ingest.video_id, chunk, ingest.num_frames, config, progress)
+        for chunk in ingest.chunks
+    ]
     return commit_video_labels(store_uri, ingest, config, outcomes, time.perf_counter() - started)
 
 

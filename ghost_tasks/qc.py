@@ -35,7 +35,9 @@ def classify_before_mask(
 ) -> FrameStatus | None:
     """Status from the cheap checks, or None when the frame's mask should be drawn."""
     if frame_index + horizon_frames >= num_video_frames:
-        return FrameStatus(frame_index, "no_future", f"video ends {num_video_frames - 1 - frame_index} frames later")
+        return FrameStatus(
+            frame_index, "no_future", f"video ends {num_video_frames - 1 - frame_index} frames later"
+        )
     if track is None:
         return FrameStatus(frame_index, "unregistered", "frame not in any SfM model")
     if camera_height is None:
@@ -45,7 +47,9 @@ def classify_before_mask(
             frame_index, "stationary", f"travel {track.travel / camera_height:.2f} x height over the horizon"
         )
     if track.registered_fraction < config.min_future_fraction:
-        return FrameStatus(frame_index, "null", f"only {track.registered_fraction:.0%} of the horizon registered")
+        return FrameStatus(
+            frame_index, "null", f"only {track.registered_fraction:.0%} of the horizon registered"
+        )
     return None
 
 

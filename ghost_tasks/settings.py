@@ -70,25 +70,55 @@ class LabelSetting:
 
 
 LABEL_SETTINGS: tuple[LabelSetting, ...] = (
-    LabelSetting("size", "frames.size", str, "WxH box to fit frames in, or 'native'",
-                 to_config=parse_size, from_config=format_size),
+    LabelSetting(
+        "size",
+        "frames.size",
+        str,
+        "WxH box to fit frames in, or 'native'",
+        to_config=parse_size,
+        from_config=format_size,
+    ),
     LabelSetting("fps", "frames.fps", float, "sampling rate in frames per second (paper: 10)"),
-    LabelSetting("source_fps", "frames.source_fps", float, "frame rate of image folders (they carry no timing)"),
-    LabelSetting("chunk_frames", "frames.chunk_frames", int,
-                 "frames each SfM work unit labels (docs/labeling.md, 'Work units')"),
-    LabelSetting("frame_format", "frames.image_format", str, "how the store keeps frames (docs/store.md)",
-                 choices=IMAGE_FORMATS),
+    LabelSetting(
+        "source_fps", "frames.source_fps", float, "frame rate of image folders (they carry no timing)"
+    ),
+    LabelSetting(
+        "chunk_frames",
+        "frames.chunk_frames",
+        int,
+        "frames each SfM work unit labels (docs/labeling.md, 'Work units')",
+    ),
+    LabelSetting(
+        "frame_format",
+        "frames.image_format",
+        str,
+        "how the store keeps frames (docs/store.md)",
+        choices=IMAGE_FORMATS,
+    ),
     LabelSetting("mapper", "sfm.mapper", str, "COLMAP mapper; global = GLOMAP", choices=MAPPERS),
-    LabelSetting("camera_model", "sfm.camera_model", str,
-                 "COLMAP camera model; auto picks SIMPLE_RADIAL or SIMPLE_RADIAL_FISHEYE per video",
-                 choices=CAMERA_MODEL_CHOICES),
-    LabelSetting("intrinsics", "sfm.intrinsics", str,
-                 "known camera params in COLMAP order at the labeled frame size, e.g. fx,fy,cx,cy "
-                 "(with --size native: the camera's own K); kept fixed",
-                 to_config=_parse_intrinsics, from_config=_format_intrinsics),
+    LabelSetting(
+        "camera_model",
+        "sfm.camera_model",
+        str,
+        "COLMAP camera model; auto picks SIMPLE_RADIAL or SIMPLE_RADIAL_FISHEYE per video",
+        choices=CAMERA_MODEL_CHOICES,
+    ),
+    LabelSetting(
+        "intrinsics",
+        "sfm.intrinsics",
+        str,
+        "known camera params in COLMAP order at the labeled frame size, e.g. fx,fy,cx,cy "
+        "(with --size native: the camera's own K); kept fixed",
+        to_config=_parse_intrinsics,
+        from_config=_format_intrinsics,
+    ),
     LabelSetting("device", "sfm.device", str, "SfM device (cuda needs pycolmap-cuda12)", choices=SFM_DEVICES),
-    LabelSetting("threads", "sfm.num_threads", int,
-                 "COLMAP threads per work unit (default: all cores; in the flows, cores / max_workers)"),
+    LabelSetting(
+        "threads",
+        "sfm.num_threads",
+        int,
+        "COLMAP threads per work unit (default: all cores; in the flows, cores / max_workers)",
+    ),
 )
 SETTINGS_BY_NAME = {setting.name: setting for setting in LABEL_SETTINGS}
 
@@ -98,9 +128,15 @@ def label_config(values: Mapping[str, Any] | None = None) -> LabelConfig:
     values = dict(values or {})
     unknown = sorted(set(values) - set(SETTINGS_BY_NAME))
     if unknown:
-        raise GhostError(f"unknown labeling setting(s) {', '.join(unknown)}; known: {', '.join(SETTINGS_BY_NAME)}")
-    user = {setting.name: _checked(setting, setting.default if values.get(setting.name) is None else values[setting.name])
-            for setting in LABEL_SETTINGS}
+        raise GhostError(
+            f"unknown labeling setting(s) {', '.join(unknown)}; known: {', '.join(SETTINGS_BY_NAME)}"
+        )
+    user = {
+        setting.name: _checked(
+            setting, setting.default if values.get(setting.name) is None else values[setting.name]
+        )
+        for setting in LABEL_SETTINGS
+    }
     config = LabelConfig()
     _check_together(user, config)
     changes: dict[str, dict[str, Any]] = {}
@@ -113,8 +149,10 @@ def label_config(values: Mapping[str, Any] | None = None) -> LabelConfig:
     # Units overlap by at least the mask horizon, so their last owned frames keep their future.
     horizon_frames = int(round(config.masks.horizon_seconds * user["fps"]))
     changes["frames"]["chunk_overlap"] = max(config.frames.chunk_overlap, horizon_frames)
-    return replace(config, **{section: replace(getattr(config, section), **fields)
-                              for section, fields in changes.items()})
+    return replace(
+        config,
+        **{section: replace(getattr(config, section), **fields) for section, fields in changes.items()},
+    )
 
 
 def _checked(setting: LabelSetting, value: Any) -> Any:
@@ -142,9 +180,13 @@ def _check_together(user: dict[str, Any], config: LabelConfig) -> None:
         return
     model = user["camera_model"]
     if model == "auto":
-        raise GhostError("--intrinsics needs --camera-model, e.g. --camera-model PINHOLE --intrinsics fx,fy,cx,cy")
+        raise GhostError(
+            "--intrinsics needs --camera-model, e.g. --camera-model PINHOLE --intrinsics fx,fy,cx,cy"
+        )
     from ghost_tasks.camera import MODEL_PARAMS
 
     count, names = len(_parse_intrinsics(user["intrinsics"])), MODEL_PARAMS[model]
     if count != len(names):
-        raise GhostError(f"--camera-model {model} takes {len(names)} parameters ({','.join(names)}), got {count}")
+        raise GhostError(
+            f"--camera-model {model} takes {len(names)} parameters ({','.join(names)}), got {count}"
+        )

@@ -105,7 +105,7 @@ class _Watcher:
         while not self.stopped.wait(PROGRESS_INTERVAL_S):
             self._poll()
 
-    def __enter__(self) -> "_Watcher":
+    def __enter__(self) -> _Watcher:
         if self.progress is not None:
             self.progress(ProgressEvent(self.stage, 0, self.total))
         self.thread.start()
@@ -122,7 +122,7 @@ class _Watcher:
 def _count_rows(database: Path, table: str) -> Callable[[], int]:
     def count() -> int:
         with sqlite3.connect(f"file:{database}?mode=ro", uri=True, timeout=0.5) as connection:
-            return int(connection.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0])  # noqa: S608 (fixed names)
+            return int(connection.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0])
 
     return count
 
@@ -132,8 +132,13 @@ def frame_index_of(image_name: str) -> int:
     return int(Path(image_name).stem)
 
 
-def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config: SfmConfig,
-                progress: Progress | None = None) -> SfmResult:
+def reconstruct(
+    image_dir: Path,
+    image_names: list[str],
+    work_dir: Path,
+    config: SfmConfig,
+    progress: Progress | None = None,
+) -> SfmResult:
     """Reconstruct the frames `image_names` of `image_dir`; scratch files go to `work_dir`.
 
     `progress` hears Stage.EXTRACT (frames), MATCH (pairs) and MAP (frames registered) at
@@ -145,9 +150,7 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config:
     pycolmap.logging.minloglevel = 0 if logger.isEnabledFor(logging.DEBUG) else 2
     work_dir.mkdir(parents=True, exist_ok=True)
     if len(image_names) < config.min_model_frames:
-        raise SfmFailure(
-            f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}"
-        )
+        raise SfmFailure(f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}")
     notes: list[str] = []
     database = work_dir / "features.db"
     _extract_features(database, image_dir, image_names, config, progress)
@@ -158,7 +161,9 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config:
         return _auto_incremental(database, image_dir, work_dir, config, notes, progress)
     elif config.mapper == "global":
         # GLOMAP needs a focal prior: a short incremental pass on the first frames gives it.
-        model_name, params, calibration_notes = _self_calibrate(database, image_dir, image_names, work_dir, config)
+        model_name, params, calibration_notes = _self_calibrate(
+            database, image_dir, image_names, work_dir, config
+        )
         notes.extend(calibration_notes)
         prior = True
     else:
@@ -167,14 +172,26 @@ def reconstruct(image_dir: Path, image_names: list[str], work_dir: Path, config:
             notes.append(f"{model_name}: focal prior {config.focal_length_factor} x max(W, H)")
 
     _set_camera(database, model_name, params, prior, config)
-    attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=config.intrinsics is not None,
-                             progress=progress)
+    attempt = _match_and_map(
+        database,
+        image_dir,
+        work_dir / "sparse",
+        config,
+        fixed=config.intrinsics is not None,
+        progress=progress,
+    )
     notes.extend(attempt.notes)
     return _collect(attempt, model_name, work_dir / "sparse", notes, config)
 
 
-def _auto_incremental(database: Path, image_dir: Path, work_dir: Path, config: SfmConfig, notes: list[str],
-                      progress: Progress | None) -> SfmResult:
+def _auto_incremental(
+    database: Path,
+    image_dir: Path,
+    work_dir: Path,
+    config: SfmConfig,
+    notes: list[str],
+    progress: Progress | None,
+) -> SfmResult:
     """Map once with the first candidate, refit the others on that model, keep the best fit."""
     first, *others = _candidates_first_without_prior(config)
     _set_camera(database, first, None, False, config)
@@ -190,9 +207,13 @@ def _auto_incremental(database: Path, image_dir: Path, work_dir: Path, config: S
             candidate_db = work_dir / f"candidate_{model_name}.db"
             shutil.copyfile(database, candidate_db)
             params = _default_params(model_name, focal, *_camera_size(candidate_db)) if focal else None
-            _set_camera(candidate_db, model_name, params, model_name in FISHEYE_MODELS or params is not None, config)
+            _set_camera(
+                candidate_db, model_name, params, model_name in FISHEYE_MODELS or params is not None, config
+            )
             out_dir = work_dir / f"sparse_{model_name}"
-            candidate = _match_and_map(candidate_db, image_dir, out_dir, config, fixed=False, progress=progress)
+            candidate = _match_and_map(
+                candidate_db, image_dir, out_dir, config, fixed=False, progress=progress
+            )
             results.append((model_name, candidate, out_dir))
         elif attempt.reconstructions:
             if progress is not None:
@@ -200,8 +221,15 @@ def _auto_incremental(database: Path, image_dir: Path, work_dir: Path, config: S
             results.append((model_name, _refit(attempt, model_name), work_dir / f"sparse_{model_name}"))
     for model_name, candidate, _ in results:
         how = "mapped" if model_name == first or remap else "refit on its model"
-        error = f"{candidate.reprojection_error:.3f} px" if np.isfinite(candidate.reprojection_error) else "did not converge"
-        notes.append(f"auto {model_name} ({how}): {candidate.registered}/{num_images} frames, reprojection error {error}")
+        error = (
+            f"{candidate.reprojection_error:.3f} px"
+            if np.isfinite(candidate.reprojection_error)
+            else "did not converge"
+        )
+        notes.append(
+            f"auto {model_name} ({how}): {candidate.registered}/{num_images} frames, reprojection error "
+            f"{error}"
+        )
         logger.info(notes[-1])
     model_name, chosen, out_dir = _pick(results)
     notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
@@ -241,8 +269,12 @@ def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
     for key, reconstruction in attempt.reconstructions.items():
         refit = pycolmap.Reconstruction(reconstruction)
         for camera_id, camera in reconstruction.cameras.items():
-            params = _default_params(model_name, float(camera.mean_focal_length()), camera.width, camera.height)
-            replacement = pycolmap.Camera(model=model_name, width=camera.width, height=camera.height, params=list(params))
+            params = _default_params(
+                model_name, float(camera.mean_focal_length()), camera.width, camera.height
+            )
+            replacement = pycolmap.Camera(
+                model=model_name, width=camera.width, height=camera.height, params=list(params)
+            )
             replacement.camera_id = camera_id
             refit.cameras[camera_id] = replacement
         pycolmap.bundle_adjustment(refit, options)
@@ -250,7 +282,9 @@ def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
     errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
     error = float(np.mean(errors)) if errors else float("inf")
     # A refit that diverged (seen once: 1e152 px on a straight road) is simply not this lens.
-    return _Attempt(reconstructions, attempt.registered, error if error < REFIT_MAX_ERROR_PX else float("inf"), ())
+    return _Attempt(
+        reconstructions, attempt.registered, error if error < REFIT_MAX_ERROR_PX else float("inf"), ()
+    )
 
 
 def _validate(config: SfmConfig) -> None:
@@ -275,8 +309,13 @@ def _device(config: SfmConfig):
     return pycolmap.Device.cuda if use_cuda else pycolmap.Device.cpu
 
 
-def _extract_features(database: Path, image_dir: Path, image_names: list[str], config: SfmConfig,
-                      progress: Progress | None = None) -> None:
+def _extract_features(
+    database: Path,
+    image_dir: Path,
+    image_names: list[str],
+    config: SfmConfig,
+    progress: Progress | None = None,
+) -> None:
     import pycolmap
 
     reader = pycolmap.ImageReaderOptions()
@@ -325,22 +364,31 @@ def _default_params(model_name: str, focal: float, width: int, height: int) -> t
     return tuple(values.get(name, 0.0) for name in MODEL_PARAMS[model_name])
 
 
-def _match_and_map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, fixed: bool,
-                   progress: Progress | None = None) -> _Attempt:
+def _match_and_map(
+    database: Path,
+    image_dir: Path,
+    out_dir: Path,
+    config: SfmConfig,
+    fixed: bool,
+    progress: Progress | None = None,
+) -> _Attempt:
     _match(database, config, progress)
     if out_dir.exists():
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
     num_images = _num_images(database)
     relaxed_first = config.mapper == "incremental" and config.relaxed_init_first
-    attempt = _map(database, image_dir, out_dir, config, relaxed=relaxed_first, fixed=fixed, progress=progress)
+    attempt = _map(
+        database, image_dir, out_dir, config, relaxed=relaxed_first, fixed=fixed, progress=progress
+    )
     if config.mapper == "incremental" and attempt.registered < 0.5 * num_images:
         retry_dir = out_dir.with_name(out_dir.name + "_retry")
         if retry_dir.exists():
             shutil.rmtree(retry_dir)
         retry_dir.mkdir(parents=True)
-        retry = _map(database, image_dir, retry_dir, config, relaxed=not relaxed_first, fixed=fixed,
-                     progress=progress)
+        retry = _map(
+            database, image_dir, retry_dir, config, relaxed=not relaxed_first, fixed=fixed, progress=progress
+        )
         first, second = ("relaxed", "default") if relaxed_first else ("default", "relaxed")
         note = (
             f"{first} init registered {attempt.registered}/{num_images} frames; "
@@ -398,8 +446,15 @@ def _match(database: Path, config: SfmConfig, progress: Progress | None = None) 
         )
 
 
-def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, relaxed: bool, fixed: bool,
-         progress: Progress | None = None) -> _Attempt:
+def _map(
+    database: Path,
+    image_dir: Path,
+    out_dir: Path,
+    config: SfmConfig,
+    relaxed: bool,
+    fixed: bool,
+    progress: Progress | None = None,
+) -> _Attempt:
     import pycolmap
 
     if config.mapper == "global":
@@ -438,9 +493,12 @@ def _map(database: Path, image_dir: Path, out_dir: Path, config: SfmConfig, rela
             registered[0] += 1
 
         # The initial pair registers two frames before the first next-image call.
-        with _Watcher(progress, Stage.MAP, _num_images(database), lambda: registered[0] + 2 if registered[0] else 0):
-            reconstructions = pycolmap.incremental_mapping(database, image_dir, out_dir, options,
-                                                           next_image_callback=next_image)
+        with _Watcher(
+            progress, Stage.MAP, _num_images(database), lambda: registered[0] + 2 if registered[0] else 0
+        ):
+            reconstructions = pycolmap.incremental_mapping(
+                database, image_dir, out_dir, options, next_image_callback=next_image
+            )
     reconstructions = {
         key: rec for key, rec in reconstructions.items() if rec.num_reg_images() >= config.min_model_frames
     }
@@ -521,7 +579,9 @@ def _largest(reconstructions: dict):
     return max(reconstructions.values(), key=lambda rec: rec.num_reg_images())
 
 
-def _collect(attempt: _Attempt, model_name: str, sparse_dir: Path, notes: list[str], config: SfmConfig) -> SfmResult:
+def _collect(
+    attempt: _Attempt, model_name: str, sparse_dir: Path, notes: list[str], config: SfmConfig
+) -> SfmResult:
     ordered = sorted(attempt.reconstructions.items(), key=lambda item: -item[1].num_reg_images())
     models: list[SparseModel] = []
     model_dirs: list[Path] = []

@@ -99,8 +99,9 @@ def raise_if_full(error: OSError, path: str, needed: int) -> None:
     while not os.path.isdir(directory) and os.path.dirname(directory) != directory:
         directory = os.path.dirname(directory)
     free = shutil.disk_usage(directory).free
-    raise StorageFull(f"no space left on the disk of {directory}: writing {path} needs {needed:,} bytes, "
-                      f"{free:,} free") from None
+    raise StorageFull(
+        f"no space left on the disk of {directory}: writing {path} needs {needed:,} bytes, {free:,} free"
+    ) from None
 
 
 def _remove_quietly(path: str) -> None:

@@ -36,7 +36,7 @@ class FrameRef:
 
 
 def _decode(data: bytes, flags: int) -> np.ndarray:
-    import cv2  # noqa: PLC0415
+    import cv2
 
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     if image is None:
@@ -48,8 +48,14 @@ class LabelledFrames(torch.utils.data.Dataset):
     """A damaged shard (checksum, decoding) stops the reader with the shard's name; with
     `skip_damaged` its samples are replaced by the next readable one, each logged once."""
 
-    def __init__(self, store_uri: str, storage_options: dict, version: str, frames: list[FrameRef],
-                 skip_damaged: bool = False) -> None:
+    def __init__(
+        self,
+        store_uri: str,
+        storage_options: dict,
+        version: str,
+        frames: list[FrameRef],
+        skip_damaged: bool = False,
+    ) -> None:
         self.store_uri = store_uri
         self.storage_options = storage_options
         self.version = version
@@ -59,8 +65,14 @@ class LabelledFrames(torch.utils.data.Dataset):
         self._pid: int | None = None
 
     @classmethod
-    def from_store(cls, store: "Store", version: str, videos: Iterable[str] | None, statuses: Iterable[str] | None,
-                   skip_damaged: bool = False):
+    def from_store(
+        cls,
+        store: Store,
+        version: str,
+        videos: Iterable[str] | None,
+        statuses: Iterable[str] | None,
+        skip_damaged: bool = False,
+    ):
         table = store.labels(version).to_pylist()
         wanted_videos = None if videos is None else set(videos)
         wanted_statuses = None if statuses is None else set(statuses)
@@ -85,9 +97,9 @@ class LabelledFrames(torch.utils.data.Dataset):
     def __getstate__(self) -> dict:
         return {**self.__dict__, "_store": None, "_pid": None}
 
-    def _opened(self) -> "Store":
+    def _opened(self) -> Store:
         if self._store is None or self._pid != os.getpid():
-            from storage.store import open_store  # noqa: PLC0415
+            from storage.store import open_store
 
             self._store = open_store(self.store_uri, self.storage_options)
             self._pid = os.getpid()
@@ -104,15 +116,19 @@ class LabelledFrames(torch.utils.data.Dataset):
             except InputError as error:
                 message = f"video {ref.video_id} frame {ref.frame_index}: {error}"
                 if not self.skip_damaged:
-                    raise InputError(f"{message} (run `ghost store verify`; pass --skip-damaged to train around it)") from None
+                    raise InputError(
+                        f"{message} (run `ghost store verify`; pass --skip-damaged to train around it)"
+                    ) from None
                 logger.warning("skipping damaged sample: %s", message)
         raise InputError(f"every sample of label version {self.version} is damaged")
 
     def _read(self, ref: FrameRef) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-        import cv2  # noqa: PLC0415
+        import cv2
 
         store = self._opened()
-        image = cv2.cvtColor(_decode(store.read_frame(ref.video_id, ref.frame_index), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        image = cv2.cvtColor(
+            _decode(store.read_frame(ref.video_id, ref.frame_index), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB
+        )
         mask_png = store.read_mask(ref.video_id, self.version, ref.frame_index)
         if mask_png is None:
             mask = np.zeros(image.shape[:2], np.uint8)

@@ -23,7 +23,7 @@ logger = logging.getLogger(__name__)
 DATA_TREES = ("frames/", "labels/", "models/")
 
 
-def _committed(store: "Store") -> list[tuple[str, dict]]:
+def _committed(store: Store) -> list[tuple[str, dict]]:
     """(manifest path, manifest) for every committed frames and labels manifest."""
     found = [(Layout.frames_manifest(video), store.frames_manifest(video)) for video in store.videos()]
     for version in store.label_versions(complete_only=False):
@@ -67,7 +67,11 @@ def info(store: Store) -> dict:
             }
         )
     referenced = {path for _, manifest in _committed(store) for path, _, _ in _shards_of(manifest)}
-    orphans = [entry for entry in files if is_temp_name(entry.path) or (entry.path.startswith(DATA_TREES) and entry.path not in referenced)]
+    orphans = [
+        entry
+        for entry in files
+        if is_temp_name(entry.path) or (entry.path.startswith(DATA_TREES) and entry.path not in referenced)
+    ]
     return {
         "uri": store.uri,
         "videos": len(videos),
@@ -94,7 +98,7 @@ def verify(store: Store) -> list[str]:
         version = entry.path[len(label_root) :].split("/", 1)[0]
         if version not in versions and not is_temp_name(entry.path):
             problems.append(f"labels manifest {entry.path} has no version record")
-    for rel, manifest in committed:
+    for _rel, manifest in committed:
         for path, size, rows in _shards_of(manifest):
             problems += check_shard(store.backend, path, size, rows)
     for problem in problems:
@@ -112,11 +116,15 @@ def gc(store: Store, older_than_s: float = GC_GRACE_S) -> list[str]:
     try:
         referenced = {path for _, manifest in _committed(store) for path, _, _ in _shards_of(manifest)}
     except InputError as error:
-        raise InputError(f"gc refused, a manifest is unreadable ({error}); run `ghost store verify`") from None
+        raise InputError(
+            f"gc refused, a manifest is unreadable ({error}); run `ghost store verify`"
+        ) from None
     cutoff = time.time() - older_than_s
     removed = []
     for entry in files:
-        orphan_shard = entry.path.startswith(DATA_TREES) and SHARD_NAME_RE.fullmatch(posixpath.basename(entry.path))
+        orphan_shard = entry.path.startswith(DATA_TREES) and SHARD_NAME_RE.fullmatch(
+            posixpath.basename(entry.path)
+        )
         if not (is_temp_name(entry.path) or (orphan_shard and entry.path not in referenced)):
             continue
         if entry.mtime > cutoff:
@@ -127,8 +135,13 @@ def gc(store: Store, older_than_s: float = GC_GRACE_S) -> list[str]:
     return removed
 
 
-def export(store: Store, out_dir: str | os.PathLike, version: str | None = None,
-           skip_damaged: bool = False, frames: bool = False) -> list[str]:
+def export(
+    store: Store,
+    out_dir: str | os.PathLike,
+    version: str | None = None,
+    skip_damaged: bool = False,
+    frames: bool = False,
+) -> list[str]:
     """DIR/<video>/masks/<frame:06d>.png (status ok), DIR/<video>/frames.csv, DIR/<video>/models/<name>/*.
 
     `version` defaults to the latest complete one. With `frames`, also
@@ -158,9 +171,13 @@ def export(store: Store, out_dir: str | os.PathLike, version: str | None = None,
                     mask = store.read_mask(video_id, version, row["frame_index"])
                 except InputError as error:
                     if not skip_damaged:
-                        raise InputError(f"video {video_id} frame {row['frame_index']}: {error} "
-                                         f"(run `ghost store verify`; --skip-damaged leaves it out)") from None
-                    logger.warning("export: skipping video %s frame %d: %s", video_id, row["frame_index"], error)
+                        raise InputError(
+                            f"video {video_id} frame {row['frame_index']}: {error} "
+                            f"(run `ghost store verify`; --skip-damaged leaves it out)"
+                        ) from None
+                    logger.warning(
+                        "export: skipping video %s frame %d: %s", video_id, row["frame_index"], error
+                    )
                     damaged.append(f"{video_id} {row['frame_index']} {error}")
                     continue
                 write(os.path.join(video_dir, "masks", f"{row['frame_index']:06d}.png"), mask)

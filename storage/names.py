@@ -40,6 +40,8 @@ def resolve_store_uri(uri: str | None = None) -> str:
         return text
     path = text[len("file://") :] if text.startswith("file://") else text
     return "file://" + os.path.abspath(os.path.expanduser(path))
+
+
 # A writer stages chunks for as long as labelling a video takes (hours for long videos);
 # gc leaves younger unreferenced shards alone so it never deletes a live writer's work.
 GC_GRACE_S = 86400.0

@@ -76,8 +76,11 @@ LABEL_ROW_COLUMNS = _with_role("index", "extra")
 EXPORT_COLUMNS = LABEL_INDEX_COLUMNS
 # `Store.labels`: one row per labelled frame of every video, from the manifests alone.
 LABELS_TABLE_SCHEMA = pa.schema(
-    [LABEL_SCHEMA.field("video_id"), *(LABEL_SCHEMA.field(name) for name in LABEL_INDEX_COLUMNS),
-     pa.field(HAS_MASK, pa.bool_())]
+    [
+        LABEL_SCHEMA.field("video_id"),
+        *(LABEL_SCHEMA.field(name) for name in LABEL_INDEX_COLUMNS),
+        pa.field(HAS_MASK, pa.bool_()),
+    ]
 )
 
 KEYFRAME = "keyframe"  # `extra` key: the frame whose SfM pose this frame shares

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import io
-import posixpath
 import json
 import math
+import posixpath
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -59,8 +59,6 @@ class ShardConfig:
     compression: str = "none"
 
 
-
-
 def _hf_features(schema: pa.Schema) -> bytes:
     """The `huggingface` metadata `datasets` reads to restore Image features from Parquet."""
     features: dict[str, Any] = {}
@@ -81,7 +79,9 @@ class EncodedShard:
     index: dict[str, list]  # the small columns, as stored in the footer
 
 
-def _encode(table: pa.Table, header: dict, index: dict, stats_columns: list[str], config: ShardConfig) -> EncodedShard:
+def _encode(
+    table: pa.Table, header: dict, index: dict, stats_columns: list[str], config: ShardConfig
+) -> EncodedShard:
     metadata = {
         b"huggingface": _hf_features(table.schema),
         HEADER_KEY: json.dumps({"schema_version": SCHEMA_VERSION, **header}).encode(),
@@ -112,8 +112,15 @@ def _finite(value: Any, what: str) -> float:
 
 
 def image_suffix(data: bytes) -> str | None:
-    """".png" or ".jpg" for encoded frame bytes, None for anything else."""
-    return next((suffix for signature, suffix in FRAME_SUFFIXES.items() if bytes(data[: len(signature)]) == signature), None)
+    """ ".png" or ".jpg" for encoded frame bytes, None for anything else."""
+    return next(
+        (
+            suffix
+            for signature, suffix in FRAME_SUFFIXES.items()
+            if bytes(data[: len(signature)]) == signature
+        ),
+        None,
+    )
 
 
 def _frame_image(data: Any, what: str) -> tuple[bytes, str]:
@@ -125,8 +132,8 @@ def _frame_image(data: Any, what: str) -> tuple[bytes, str]:
 
 def encode_mask(mask: Any, what: str) -> bytes:
     """PNG bytes of a HxW mask, uint8 0/255 or bool, as OpenCV writes it (the stored format)."""
-    import cv2  # noqa: PLC0415
-    import numpy as np  # noqa: PLC0415
+    import cv2
+    import numpy as np
 
     array = np.asarray(mask)
     if array.dtype == np.bool_:
@@ -163,7 +170,9 @@ def _check_frame_index(value: Any, what: str) -> int:
     return value
 
 
-def encode_frames(video_id: str, chunk_index: int, rows: Iterable[Mapping], config: ShardConfig) -> EncodedShard:
+def encode_frames(
+    video_id: str, chunk_index: int, rows: Iterable[Mapping], config: ShardConfig
+) -> EncodedShard:
     """Rows hold `image`: the frame encoded as JPEG or PNG (the ingest's FramesConfig decides)."""
     what = f"frames of {video_id} chunk {chunk_index}"
     clean = []
@@ -207,7 +216,12 @@ def _optional(value: Any, cast, what: str):
 
 
 def encode_labels(
-    video_id: str, version: str, chunk_index: int, rows: Iterable[LabelRow], models: dict | None, config: ShardConfig,
+    video_id: str,
+    version: str,
+    chunk_index: int,
+    rows: Iterable[LabelRow],
+    models: dict | None,
+    config: ShardConfig,
     chunk: Mapping | None = None,
 ) -> EncodedShard:
     """`models` is {"path": models shard name, "names": [...]} or None; recorded in the header.
@@ -226,8 +240,10 @@ def encode_labels(
             raise InputError(f"{what}: frame {index} extra is not JSON: {error}") from None
         mask = None
         if row.mask is not None:
-            mask = {"bytes": encode_mask(row.mask, f"{what}: mask {index}"),
-                    "path": f"{video_id}/{index:06d}.png"}
+            mask = {
+                "bytes": encode_mask(row.mask, f"{what}: mask {index}"),
+                "path": f"{video_id}/{index:06d}.png",
+            }
         clean.append(
             {
                 "frame_index": index,
@@ -249,12 +265,20 @@ def encode_labels(
     table = pa.Table.from_pydict({name: columns[name] for name in LABEL_SCHEMA.names}, schema=LABEL_SCHEMA)
     index: dict[str, list] = {name: columns[name] for name in LABEL_INDEX_COLUMNS}
     index[HAS_MASK] = [row[MASK_COLUMN] is not None for row in clean]
-    header = {"kind": "labels", "video_id": video_id, "label_version": version, "chunk_index": chunk_index, "models": models,
-              "chunk": dict(chunk) if chunk else None}
+    header = {
+        "kind": "labels",
+        "video_id": video_id,
+        "label_version": version,
+        "chunk_index": chunk_index,
+        "models": models,
+        "chunk": dict(chunk) if chunk else None,
+    }
     return _encode(table, header, index, list(LABEL_STATISTICS_COLUMNS), config)
 
 
-def encode_models(video_id: str, chunk_index: int, model_files: Mapping[str, Mapping[str, bytes]]) -> EncodedShard:
+def encode_models(
+    video_id: str, chunk_index: int, model_files: Mapping[str, Mapping[str, bytes]]
+) -> EncodedShard:
     rows = []
     for model_name, files in sorted(model_files.items()):
         check_model_name(str(model_name))
@@ -275,7 +299,13 @@ def encode_models(video_id: str, chunk_index: int, model_files: Mapping[str, Map
     index = {"model_name": sorted({row[0] for row in rows})}
     header = {"kind": "models", "video_id": video_id, "chunk_index": chunk_index}
     # Models are read whole, so default row groups; no statistics over the binary column.
-    return _encode(table, header, index, ["video_id", "chunk_index", "model_name", "filename"], ShardConfig(row_group_rows=1 << 16))
+    return _encode(
+        table,
+        header,
+        index,
+        ["video_id", "chunk_index", "model_name", "filename"],
+        ShardConfig(row_group_rows=1 << 16),
+    )
 
 
 def check_shard(backend, rel: str, expected_bytes: int | None, expected_rows: int | None) -> list[str]:
@@ -304,7 +334,9 @@ def check_shard(backend, rel: str, expected_bytes: int | None, expected_rows: in
         reader.seek(0)
         try:
             parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), page_checksum_verification=True)
-            rows = sum(parquet_file.read_row_group(group).num_rows for group in range(parquet_file.num_row_groups))
+            rows = sum(
+                parquet_file.read_row_group(group).num_rows for group in range(parquet_file.num_row_groups)
+            )
         except (pa.ArrowInvalid, OSError) as error:
             return problems + [f"{uri}: unreadable parquet: {error}"]
     if expected_rows is not None and rows != expected_rows:
@@ -329,6 +361,8 @@ def read_footer(parquet_file: pq.ParquetFile, what: str) -> ShardFooter:
     except (KeyError, ValueError):
         raise InputError(f"{what}: not a ghost shard (footer without ghost metadata)") from None
     if int(header.get("schema_version", 0)) > SCHEMA_VERSION:
-        raise InputError(f"{what}: schema version {header['schema_version']} is newer than this ghost ({SCHEMA_VERSION})")
+        raise InputError(
+            f"{what}: schema version {header['schema_version']} is newer than this ghost ({SCHEMA_VERSION})"
+        )
     first_group = metadata.row_group(0).num_rows if metadata.num_row_groups else 1
     return ShardFooter(header, index, metadata.num_rows, max(1, first_group))

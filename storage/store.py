@@ -23,8 +23,8 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from storage.errors import InputError
 from storage.backend import FsspecBackend, LocalBackend, raise_if_full
+from storage.errors import InputError
 from storage.names import (
     GC_GRACE_S,
     SCHEMA_VERSION,
@@ -65,8 +65,11 @@ OPEN_READERS = 64
 LARGE_SHARD_BYTES = 1 << 31  # parquet footers kept per process; a footer is ~1 KB per row
 
 
-def open_store(uri: str | os.PathLike | None = None, storage_options: Mapping[str, Any] | None = None,
-               config: ShardConfig = ShardConfig()) -> "Store":
+def open_store(
+    uri: str | os.PathLike | None = None,
+    storage_options: Mapping[str, Any] | None = None,
+    config: ShardConfig = ShardConfig(),
+) -> Store:
     """Open (lazily create) the store at a local path, file://, s3://, gs:// or memory:// URI.
 
     `storage_options` go to fsspec (e.g. `{"client_kwargs": {"endpoint_url": ...}}`); S3 also
@@ -78,12 +81,14 @@ def open_store(uri: str | os.PathLike | None = None, storage_options: Mapping[st
         if os.path.exists(path) and not os.path.isdir(path):
             raise InputError(f"store path is not a directory: {path}")
         return Store(LocalBackend(path), config)
-    import fsspec  # noqa: PLC0415 (fsspec is only needed for remote stores)
+    import fsspec
 
     try:
         fs, root = fsspec.core.url_to_fs(text, **dict(storage_options or {}))
     except ImportError as error:
-        raise InputError(f"store {text}: missing filesystem package ({error}); e.g. pip install 'ghost[s3]'") from None
+        raise InputError(
+            f"store {text}: missing filesystem package ({error}); e.g. pip install 'ghost[s3]'"
+        ) from None
     except (ValueError, TypeError) as error:
         raise InputError(f"bad store uri {text!r}: {error}") from None
     if not root.strip("/"):
@@ -92,7 +97,7 @@ def open_store(uri: str | os.PathLike | None = None, storage_options: Mapping[st
 
 
 def _now() -> str:
-    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="microseconds")
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="microseconds")
 
 
 def _json_bytes(value: Any, what: str) -> bytes:
@@ -112,8 +117,12 @@ class FrameLocation:
 class Store:
     """One store root. Safe to share between threads; reopened per process by the dataset."""
 
-    def __init__(self, backend: LocalBackend | FsspecBackend, config: ShardConfig = ShardConfig(),
-                 storage_options: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        backend: LocalBackend | FsspecBackend,
+        config: ShardConfig = ShardConfig(),
+        storage_options: Mapping[str, Any] | None = None,
+    ) -> None:
         self.backend = backend
         self.config = config
         self.storage_options = dict(storage_options or {})  # to reopen the store in worker processes
@@ -146,12 +155,18 @@ class Store:
         except (OSError, ValueError) as error:
             raise InputError(f"store {self.uri}: unreadable {STORE_MARKER}: {error}") from None
         if int(marker.get("schema_version", 0)) > SCHEMA_VERSION:
-            raise InputError(f"store {self.uri} has schema {marker['schema_version']}; this ghost reads <= {SCHEMA_VERSION}")
+            raise InputError(
+                f"store {self.uri} has schema {marker['schema_version']}; this ghost reads <= "
+                f"{SCHEMA_VERSION}"
+            )
         self._marker_checked = True
 
     def _ensure_marker(self) -> None:
         if not self._marker_checked:
-            self.backend.put_once(STORE_MARKER, _json_bytes({"format": "ghost-store", "schema_version": SCHEMA_VERSION}, "marker"))
+            self.backend.put_once(
+                STORE_MARKER,
+                _json_bytes({"format": "ghost-store", "schema_version": SCHEMA_VERSION}, "marker"),
+            )
             self._marker_checked = True
 
     def _manifest(self, rel: str) -> dict | None:
@@ -165,7 +180,10 @@ class Store:
         except ValueError as error:
             raise InputError(f"corrupt manifest {self.backend.uri_of(rel)}: {error}") from None
         if int(manifest.get("schema_version", 0)) > SCHEMA_VERSION:
-            raise InputError(f"manifest {rel} has schema {manifest['schema_version']}; this ghost reads <= {SCHEMA_VERSION}")
+            raise InputError(
+                f"manifest {rel} has schema {manifest['schema_version']}; this ghost reads <= "
+                f"{SCHEMA_VERSION}"
+            )
         self._manifests[rel] = manifest
         return manifest
 
@@ -194,8 +212,9 @@ class Store:
                 reader = self.backend.open_read(rel)
                 # On object stores, coalesce a row group's column chunks into one ranged GET.
                 remote = not isinstance(self.backend, LocalBackend)
-                parquet_file = pq.ParquetFile(pa.PythonFile(reader, mode="r"), pre_buffer=remote,
-                                              page_checksum_verification=True)
+                parquet_file = pq.ParquetFile(
+                    pa.PythonFile(reader, mode="r"), pre_buffer=remote, page_checksum_verification=True
+                )
             except FileNotFoundError:
                 raise InputError(f"missing shard {self.backend.uri_of(rel)}") from None
             except (pa.ArrowInvalid, OSError) as error:
@@ -216,7 +235,11 @@ class Store:
 
     def _staged_shard(self, uri: str, expected_dir: str) -> str:
         rel = self.backend.rel_of(str(uri))
-        if rel is None or posixpath.dirname(rel) != expected_dir or not SHARD_NAME_RE.fullmatch(posixpath.basename(rel)):
+        if (
+            rel is None
+            or posixpath.dirname(rel) != expected_dir
+            or not SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
+        ):
             raise InputError(f"chunk {uri} is not a staged shard of {expected_dir} in store {self.uri}")
         return rel
 
@@ -228,10 +251,15 @@ class Store:
         rel = f"{directory}/{shard_name(chunk_index, encoded.digest)}"
         self._ensure_marker()
         if len(encoded.data) > LARGE_SHARD_BYTES:
-            logger.warning("shard %s is %.1f GiB: write fewer frames per chunk to bound writer memory",
-                           rel, len(encoded.data) / 2**30)
+            logger.warning(
+                "shard %s is %.1f GiB: write fewer frames per chunk to bound writer memory",
+                rel,
+                len(encoded.data) / 2**30,
+            )
         self.backend.put(rel, encoded.data)
-        logger.debug("staged %s (%d rows, %d bytes)", rel, len(encoded.index.get("frame_index", [])), len(encoded.data))
+        logger.debug(
+            "staged %s (%d rows, %d bytes)", rel, len(encoded.index.get("frame_index", [])), len(encoded.data)
+        )
         return rel
 
     def _shard_entry(self, rel: str, footer: ShardFooter) -> dict:
@@ -259,14 +287,17 @@ class Store:
         for entry in entries:
             for frame_index in entry["frame_index"]:
                 if frame_index in seen:
-                    raise InputError(f"{what}: frame {frame_index} in chunks {seen[frame_index]} and {entry['chunk_index']}")
+                    raise InputError(
+                        f"{what}: frame {frame_index} in chunks {seen[frame_index]} and "
+                        f"{entry['chunk_index']}"
+                    )
                 seen[frame_index] = entry["chunk_index"]
         return len(seen)
 
     def _read_footers(self, rels: list[str]) -> list[ShardFooter]:
         if isinstance(self.backend, LocalBackend) or len(rels) < 4:
             return [self._footer(rel) for rel in rels]
-        from concurrent.futures import ThreadPoolExecutor  # noqa: PLC0415
+        from concurrent.futures import ThreadPoolExecutor
 
         with ThreadPoolExecutor(8) as pool:  # one round trip per footer on object stores
             return list(pool.map(self._footer, rels))
@@ -309,8 +340,12 @@ class Store:
 
     def video_meta(self, video_id: str) -> dict:
         manifest = self.frames_manifest(video_id)
-        return {**manifest["meta"], "video_id": video_id, "committed_at": manifest["created_at"],
-                "num_stored_frames": manifest["num_frames"]}
+        return {
+            **manifest["meta"],
+            "video_id": video_id,
+            "committed_at": manifest["created_at"],
+            "num_stored_frames": manifest["num_frames"],
+        }
 
     def frames(self, video_id: str) -> pa.Table:
         """frame_index, timestamp_s, chunk_index of a video's committed frames (no bytes read)."""
@@ -336,7 +371,9 @@ class Store:
             for entry in manifest["shards"]:
                 group_rows = entry["row_group_rows"]
                 for position, frame_index in enumerate(entry["frame_index"]):
-                    locations[frame_index] = FrameLocation(entry["path"], position // group_rows, position % group_rows)
+                    locations[frame_index] = FrameLocation(
+                        entry["path"], position // group_rows, position % group_rows
+                    )
             self._locations[manifest_rel] = locations
         return locations
 
@@ -353,7 +390,9 @@ class Store:
         cell = self._read_cell(location.shard, location.row_group, location.row, "image")
         return cell["bytes"]
 
-    def iter_frames(self, video_id: str, start: int = 0, stop: int | None = None) -> Iterator[tuple[int, bytes]]:
+    def iter_frames(
+        self, video_id: str, start: int = 0, stop: int | None = None
+    ) -> Iterator[tuple[int, bytes]]:
         """(frame_index, encoded bytes) for committed frames with start <= frame_index < stop, in order."""
         indices = self.frames(video_id)["frame_index"].to_pylist()
         for frame_index in indices:
@@ -364,11 +403,15 @@ class Store:
         """Stored bytes of frames [start, stop), estimated from shard sizes (no data read)."""
         total = 0.0
         for entry in self.frames_manifest(video_id)["shards"]:
-            inside = sum(1 for index in entry["frame_index"] if index >= start and (stop is None or index < stop))
+            inside = sum(
+                1 for index in entry["frame_index"] if index >= start and (stop is None or index < stop)
+            )
             total += entry["bytes"] * inside / max(entry["num_rows"], 1)
         return int(total)
 
-    def materialize_frames(self, video_id: str, start: int, stop: int | None, local_dir: str | os.PathLike) -> list[str]:
+    def materialize_frames(
+        self, video_id: str, start: int, stop: int | None, local_dir: str | os.PathLike
+    ) -> list[str]:
         """Write frames as `{frame_index:06d}.jpg|.png` (their stored bytes) into a local scratch
         folder: COLMAP reads files. Only [start, stop) is written, so scratch is one work unit's."""
         os.makedirs(local_dir, exist_ok=True)
@@ -387,7 +430,9 @@ class Store:
     def videos(self) -> list[str]:
         """Videos with committed frames, sorted."""
         names = [posixpath.basename(entry.path) for entry in self.backend.list_files(Layout.FRAMES_MANIFESTS)]
-        return sorted(name[: -len(".json")] for name in names if name.endswith(".json") and not is_temp_name(name))
+        return sorted(
+            name[: -len(".json")] for name in names if name.endswith(".json") and not is_temp_name(name)
+        )
 
     # ---------------------------------------------------------------- labels
 
@@ -395,9 +440,15 @@ class Store:
         rel = Layout.labels_manifest(video_id, label_version)
         return rel in self._manifests or self.backend.exists(rel)
 
-    def write_label_chunk(self, video_id: str, label_version: str, chunk_index: int, rows: Iterable[LabelRow],
-                          model_files: Mapping[int, Mapping[str, bytes]] | None = None,
-                          chunk_meta: Mapping[str, Any] | None = None) -> str:
+    def write_label_chunk(
+        self,
+        video_id: str,
+        label_version: str,
+        chunk_index: int,
+        rows: Iterable[LabelRow],
+        model_files: Mapping[int, Mapping[str, bytes]] | None = None,
+        chunk_meta: Mapping[str, Any] | None = None,
+    ) -> str:
         """Stage one chunk's labels and its COLMAP model files; returns the label shard's uri.
 
         `model_files` maps the chunk's SfM model ids to their files; the store names the
@@ -410,13 +461,18 @@ class Store:
         if model_files:
             named = {model_name(chunk_index, model_id): files for model_id, files in model_files.items()}
             encoded_models = encode_models(video_id, chunk_index, named)
-            models_rel = self._put_shard(Layout.models_dir(video_id, label_version), chunk_index, encoded_models)
+            models_rel = self._put_shard(
+                Layout.models_dir(video_id, label_version), chunk_index, encoded_models
+            )
             models = {"path": models_rel, "names": encoded_models.index["model_name"]}
         encoded = encode_labels(video_id, label_version, chunk_index, rows, models, self.config, chunk_meta)
-        return self.backend.uri_of(self._put_shard(Layout.labels_dir(video_id, label_version), chunk_index, encoded))
+        return self.backend.uri_of(
+            self._put_shard(Layout.labels_dir(video_id, label_version), chunk_index, encoded)
+        )
 
-    def staged_label_chunk(self, video_id: str, label_version: str, chunk_index: int,
-                           bounds: list[int]) -> tuple[str, dict] | None:
+    def staged_label_chunk(
+        self, video_id: str, label_version: str, chunk_index: int, bounds: list[int]
+    ) -> tuple[str, dict] | None:
         """(uri, chunk_meta) of an intact staged shard of this chunk, or None: then label it again.
 
         The store, not a result cache, decides what is done (issue 9): a shard counts only when it
@@ -441,7 +497,10 @@ class Store:
                 header = {}
             chunk = header.get("chunk") or {}
             if not problems and (header.get("kind"), header.get("video_id"), header.get("label_version")) != (
-                    "labels", video_id, label_version):
+                "labels",
+                video_id,
+                label_version,
+            ):
                 problems.append("written for another video or version")
             if not problems and list(chunk.get("bounds") or ()) != list(bounds):
                 problems.append(f"chunk bounds {chunk.get('bounds')} != {list(bounds)}")
@@ -449,15 +508,23 @@ class Store:
             if not problems and models:
                 problems += check_shard(self.backend, models["path"], None, None)
             if problems:
-                logger.warning("staged shard %s not reused: %s", self.backend.uri_of(entry.path), "; ".join(problems))
+                logger.warning(
+                    "staged shard %s not reused: %s", self.backend.uri_of(entry.path), "; ".join(problems)
+                )
                 with self._lock:
                     self._readers.pop(entry.path, None)
                 continue
             return self.backend.uri_of(entry.path), dict(chunk)
         return None
 
-    def commit_labels(self, video_id: str, label_version: str, config: Mapping[str, Any], summary: Mapping[str, Any],
-                      chunk_uris: list[str]) -> str:
+    def commit_labels(
+        self,
+        video_id: str,
+        label_version: str,
+        config: Mapping[str, Any],
+        summary: Mapping[str, Any],
+        chunk_uris: list[str],
+    ) -> str:
         """Publish a video's labels of one version atomically; a no-op when already committed."""
         check_video_id(video_id)
         check_label_version(label_version)
@@ -469,7 +536,11 @@ class Store:
         entries, model_owner = [], {}
         for rel, footer in zip(rels, self._read_footers(rels)):
             header = footer.header
-            if header.get("kind") != "labels" or header.get("video_id") != video_id or header.get("label_version") != label_version:
+            if (
+                header.get("kind") != "labels"
+                or header.get("video_id") != video_id
+                or header.get("label_version") != label_version
+            ):
                 raise InputError(f"shard {rel} does not hold labels {label_version} of {video_id}")
             entry = self._shard_entry(rel, footer)
             models = header.get("models")
@@ -478,7 +549,10 @@ class Store:
                     raise InputError(f"label shard {rel} refers to missing models shard {models['path']}")
                 for name in models["names"]:
                     if name in model_owner:
-                        raise InputError(f"labels of {video_id}: model {name} in chunks {model_owner[name]} and {entry['chunk_index']}")
+                        raise InputError(
+                            f"labels of {video_id}: model {name} in chunks {model_owner[name]} and "
+                            f"{entry['chunk_index']}"
+                        )
                     model_owner[name] = entry["chunk_index"]
                 entry["models"] = {**models, "bytes": self.backend.size(models["path"])}
             entries.append(entry)
@@ -498,7 +572,12 @@ class Store:
     def _record_version(self, version: str, config: Mapping[str, Any]) -> None:
         """The version's config, created once; a different config under the same hash is refused."""
         rel = Layout.version_record(version)
-        record = {"schema_version": SCHEMA_VERSION, "label_version": version, "created_at": _now(), "config": dict(config)}
+        record = {
+            "schema_version": SCHEMA_VERSION,
+            "label_version": version,
+            "created_at": _now(),
+            "config": dict(config),
+        }
         self._ensure_marker()
         data = _json_bytes(record, f"config of label version {version}")
         if not self.backend.put_once(rel, data):
@@ -597,16 +676,23 @@ class Store:
             if not entry.get("models"):
                 continue
             with self._lock:
-                table = self._parquet(entry["models"]["path"]).read(columns=["model_name", "filename", "data"])
+                table = self._parquet(entry["models"]["path"]).read(
+                    columns=["model_name", "filename", "data"]
+                )
             for name, filename, data in zip(*(table.column(i).to_pylist() for i in range(3))):
                 result.setdefault(name, {})[filename] = data
         return result
 
     # ---------------------------------------------------------------- readers
 
-    def torch_dataset(self, version: str | None = None, videos: Iterable[str] | None = None,
-                      statuses: Iterable[str] | None = ("ok",), skip_damaged: bool = False):
+    def torch_dataset(
+        self,
+        version: str | None = None,
+        videos: Iterable[str] | None = None,
+        statuses: Iterable[str] | None = ("ok",),
+        skip_damaged: bool = False,
+    ):
         """Map-style torch Dataset of (RGB uint8 HxWx3, mask uint8 HxW 0/255, meta)."""
-        from storage.dataset import LabelledFrames  # noqa: PLC0415
+        from storage.dataset import LabelledFrames
 
         return LabelledFrames.from_store(self, self.resolve_version(version), videos, statuses, skip_damaged)

@@ -13,8 +13,11 @@ ALLOWED_SKIP_REASONS: tuple[str, ...] = ()
 def pytest_sessionfinish(session, exitstatus):
     reporter = session.config.pluginmanager.get_plugin("terminalreporter")
     skipped = reporter.stats.get("skipped", []) if reporter is not None else []
-    unexpected = [report for report in skipped
-                  if not any(reason in str(report.longrepr) for reason in ALLOWED_SKIP_REASONS)]
+    unexpected = [
+        report
+        for report in skipped
+        if not any(reason in str(report.longrepr) for reason in ALLOWED_SKIP_REASONS)
+    ]
     if unexpected and exitstatus == 0:
         for report in unexpected:
             reporter.write_line(f"unexpected skip: {report.nodeid}: {report.longrepr}", red=True)

@@ -23,7 +23,11 @@ def test_preview_is_a_small_jpeg_with_the_mask_in_red():
     blue, green, red = (preview[:, :150, c].astype(int) for c in range(3))
     want_red = round(128 * (1 - OVERLAY_ALPHA) + 255 * OVERLAY_ALPHA)
     want_other = round(128 * (1 - OVERLAY_ALPHA))
-    assert abs(red.mean() - want_red) < 4 and abs(green.mean() - want_other) < 4 and abs(blue.mean() - want_other) < 4
+    assert (
+        abs(red.mean() - want_red) < 4
+        and abs(green.mean() - want_other) < 4
+        and abs(blue.mean() - want_other) < 4
+    )
     outside = preview[:, 170:].astype(int)
     assert np.abs(outside - 128).max() <= 4  # no mask, frame untouched (up to JPEG)
     assert len(jpeg) < len(png(frame)) + 20_000
@@ -43,5 +47,9 @@ def test_red_blend_follows_the_probability():
     assert out.dtype == np.uint8 and out.shape == frame.shape
     assert (out[0, 0] == 100).all()
     alpha = OVERLAY_ALPHA
-    assert tuple(out[0, 2]) == (round(100 * (1 - alpha) + 255 * alpha), round(100 * (1 - alpha)), round(100 * (1 - alpha)))
+    assert tuple(out[0, 2]) == (
+        round(100 * (1 - alpha) + 255 * alpha),
+        round(100 * (1 - alpha)),
+        round(100 * (1 - alpha)),
+    )
     assert out[0, 1, 0] > 100 > out[0, 1, 1]

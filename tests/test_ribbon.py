@@ -31,8 +31,16 @@ def _label_mask(truth, index: int, masks: MaskConfig) -> np.ndarray:
 
 @pytest.mark.parametrize("masks", [MaskConfig(), WIDE])
 def test_labels_and_synthetic_truth_draw_one_ribbon(truth, masks):
-    synthetic = dict(truth_masks(truth.rotations, truth.translations, truth.camera, truth.camera_height,
-                                 truth.horizon_frames, masks))
+    synthetic = dict(
+        truth_masks(
+            truth.rotations,
+            truth.translations,
+            truth.camera,
+            truth.camera_height,
+            truth.horizon_frames,
+            masks,
+        )
+    )
     label = _label_mask(truth, 5, masks)
     assert label.any() and np.array_equal(synthetic[5], label)
 
@@ -47,13 +55,20 @@ def test_openlanev2_truth_draws_with_draw_ribbon(monkeypatch):
     from ghost_tasks.evaluate import ground_truth
 
     calls = []
+
     def record(*args):
         calls.append(args)
         return np.zeros((2, 2), np.uint8)
 
     monkeypatch.setattr(ground_truth, "draw_ribbon", record)
-    frame = SimpleNamespace(camera_height=1.6, camera_rotation=np.eye(3), camera_translation=np.zeros(3),
-                            split="val", segment="s", timestamp="0")
+    frame = SimpleNamespace(
+        camera_height=1.6,
+        camera_rotation=np.eye(3),
+        camera_translation=np.zeros(3),
+        split="val",
+        segment="s",
+        timestamp="0",
+    )
     lane = SimpleNamespace(points=np.zeros((2, 3)))
     camera = SimpleNamespace(width=2, height=2)
     ground_truth.render_mask(SimpleNamespace(frame=frame, reached=(lane,)), camera, WIDE)

@@ -12,13 +12,12 @@ import cv2
 import numpy as np
 import pytest
 
+from ghost_cli import synth as synth_cli
 from ghost_tasks import geometry
 from ghost_tasks.camera import project_points
-from ghost_cli import synth as synth_cli
 from ghost_tasks.errors import GhostError
-from ghost_tasks.synth import SynthConfig, plan_clip, render_clip
+from ghost_tasks.synth import SynthConfig, plan_clip, render_clip, write_synthetic_clip
 from ghost_tasks.synth import clip as synthetic
-from ghost_tasks.synth import write_synthetic_clip
 
 # Coarse textures keep scene building cheap; the geometry is the same as the defaults.
 FAST = dict(ground_texel=0.04, wall_texel=0.06)

@@ -217,7 +217,7 @@ def _read_model(files: dict[str, bytes], to_sparse_model: Any) -> Any:
             if reconstruction.num_reg_images() == 0:
                 return None
             return to_sparse_model(reconstruction, 0)
-        except Exception as error:  # noqa: BLE001 - a damaged or foreign model only costs this prior
+        except Exception as error:
             log.warning(
                 "stored SfM model unreadable (%s); left out of the straight ribbon",
                 str(error).splitlines()[0],

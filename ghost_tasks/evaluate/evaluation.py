@@ -6,6 +6,7 @@ frozen config and returns a small result naming the files it wrote.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import logging
@@ -155,7 +156,12 @@ def export_ground_truth(config: GroundTruthExportConfig) -> GroundTruthExport:
         },
     )
     report.write_csv(csv_path, rows)
-    log.info("wrote %d ground-truth masks to %s (%d frames skipped)", len(rows), config.out_dir, sum(skipped.values()))
+    log.info(
+        "wrote %d ground-truth masks to %s (%d frames skipped)",
+        len(rows),
+        config.out_dir,
+        sum(skipped.values()),
+    )
     return GroundTruthExport(len(rows), sum(skipped.values()), dict(skipped), index_path, csv_path)
 
 
@@ -195,10 +201,15 @@ class _ExampleKeeper:
 
     def __init__(self, count: int) -> None:
         self.count = count
-        self._heaps: dict[str, list[tuple[float, int, report.Example, openlanev2.Frame]]] = {"best": [], "worst": []}
+        self._heaps: dict[str, list[tuple[float, int, report.Example, openlanev2.Frame]]] = {
+            "best": [],
+            "worst": [],
+        }
         self._order = itertools.count()
 
-    def offer(self, score: float, frame: openlanev2.Frame, make_example: Callable[[], report.Example]) -> None:
+    def offer(
+        self, score: float, frame: openlanev2.Frame, make_example: Callable[[], report.Example]
+    ) -> None:
         """Keep the frame if it ranks; `make_example` builds the (copied) masks only then."""
         for name, key in (("best", score), ("worst", -score)):
             heap = self._heaps[name]
@@ -251,22 +262,30 @@ def _score_frames(config: EvalConfig, tally: _Tally, keeper: _ExampleKeeper) -> 
         if probabilities is None:
             tally.missing.append(frame.timestamp)
             continue
-        mask = render_mask(reachability, _ground_truth_camera(config, frame, probabilities), config.ground_truth.masks)
+        mask = render_mask(
+            reachability, _ground_truth_camera(config, frame, probabilities), config.ground_truth.masks
+        )
         tally.empty_ground_truth += int(not mask.any())
         score = soft_iou(binary_from_mask(mask), probabilities, config.both_empty_score)
         tally.scores.append(
-            FrameScore(frame.segment, frame.timestamp, reachability.lane_count, reachability.speed, reachability.budget, score)
+            FrameScore(
+                frame.segment,
+                frame.timestamp,
+                reachability.lane_count,
+                reachability.speed,
+                reachability.budget,
+                score,
+            )
         )
         keeper.offer(
-            score,
-            frame,
-            lambda: report.Example(
-                frame.timestamp, frame.segment, score, reachability.lane_count, mask,
-                np.round(np.clip(probabilities, 0.0, 1.0) * 255).astype(np.uint8), None,
-            ),
+            score, frame, functools.partial(_example, frame, score, reachability, mask, probabilities)
         )
     if tally.missing:
-        log.warning("%d frames have no prediction (first: %s); they are not scored", len(tally.missing), tally.missing[0])
+        log.warning(
+            "%d frames have no prediction (first: %s); they are not scored",
+            len(tally.missing),
+            tally.missing[0],
+        )
 
 
 def evaluate(config: EvalConfig) -> EvalResult:
@@ -295,7 +314,10 @@ def evaluate(config: EvalConfig) -> EvalResult:
     }
     log.info(
         "Soft IoU %s over %d frames; multi-lane %s over %d",
-        summary["soft_iou"], len(scores), summary["soft_iou_multilane"], len(multilane),
+        summary["soft_iou"],
+        len(scores),
+        summary["soft_iou_multilane"],
+        len(multilane),
     )
     if config.json_path is not None:
         report.write_json(config.json_path, summary)
@@ -321,4 +343,18 @@ def evaluate(config: EvalConfig) -> EvalResult:
         json_path=config.json_path,
         report_path=report_path,
         overlay_paths=tuple(overlay_paths),
+    )
+
+
+def _example(
+    frame: openlanev2.Frame,
+    score: float,
+    reachability: FrameReachability,
+    mask: np.ndarray,
+    probabilities: np.ndarray,
+) -> report.Example:
+    """A report example (8-bit probabilities), built only for frames that rank best or worst."""
+    probabilities_png = np.round(np.clip(probabilities, 0.0, 1.0) * 255).astype(np.uint8)
+    return report.Example(
+        frame.timestamp, frame.segment, score, reachability.lane_count, mask, probabilities_png, None
     )

@@ -232,7 +232,7 @@ def _from_checkpoint(
     from ghost_tasks.train.predict import predict_probabilities
 
     folders = dict(videos)
-    for video, folder in videos:
+    for _video, folder in videos:
         if not (folder / FRAMES_DIR).is_dir():
             raise InputError(
                 f"{folder / FRAMES_DIR}: no frames for --checkpoint "

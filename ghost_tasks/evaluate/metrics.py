@@ -14,7 +14,9 @@ from ghost_tasks.errors import InputError
 BOTH_EMPTY_SCORE = 1.0
 
 
-def soft_iou(ground_truth: np.ndarray, probabilities: np.ndarray, both_empty: float = BOTH_EMPTY_SCORE) -> float:
+def soft_iou(
+    ground_truth: np.ndarray, probabilities: np.ndarray, both_empty: float = BOTH_EMPTY_SCORE
+) -> float:
     """sum(min(G, P)) / sum(max(G, P)) for G in {0, 1} and P in [0, 1] of the same shape."""
     if ground_truth.shape != probabilities.shape:
         raise InputError(

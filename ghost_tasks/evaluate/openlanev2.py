@@ -192,7 +192,9 @@ def segment_info_files(root: Path, split: str, data_dict: Path | None = None) ->
     else:
         listed = _walked_files(root, split)
     segments = {
-        segment: sorted(files, key=lambda p: int(p.stem)) for segment, files in sorted(listed.items()) if files
+        segment: sorted(files, key=lambda p: int(p.stem))
+        for segment, files in sorted(listed.items())
+        if files
     }
     if not segments:
         raise InputError(f"{split_dir}: no [segment]/info/[timestamp].json files found")

@@ -88,9 +88,7 @@ class ReachedLane:
         return self.end - self.start
 
 
-def ego_lane_index(
-    lanes: list[np.ndarray], max_heading_deviation_deg: float | None = None
-) -> int | None:
+def ego_lane_index(lanes: list[np.ndarray], max_heading_deviation_deg: float | None = None) -> int | None:
     """The centerline closest to the ego origin (paper), optionally only among forward ones.
 
     With `max_heading_deviation_deg` set, lanes whose direction at the projection differs

@@ -108,9 +108,8 @@ def write_markdown(path: Path, summary: dict, best: Sequence[Example], worst: Se
         "",
         "| frames | multi-lane frames | skipped | missing predictions | empty ground truth |",
         "|---|---|---|---|---|",
-        "| {frames} | {frames_multilane} | {skipped} | {missing_predictions} | {frames_empty_ground_truth} |".format(
-            **summary
-        ),
+        "| {frames} | {frames_multilane} | {skipped} | {missing_predictions} | "
+        "{frames_empty_ground_truth} |".format(**summary),
         "",
         "Skipped frames by reason: "
         + (", ".join(f"{k}: {v}" for k, v in summary["skipped_by_reason"].items()) or "none"),

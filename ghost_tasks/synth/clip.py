@@ -32,9 +32,7 @@ TRUTH_NAME = "truth.json"
 MASKS_DIR = "masks"
 
 
-def write_synthetic_clip(
-    out_dir: str | os.PathLike[str], config: SynthConfig, progress: bool = True
-) -> Path:
+def write_synthetic_clip(out_dir: str | os.PathLike[str], config: SynthConfig, progress: bool = True) -> Path:
     """Render `config` into the folder `out_dir` and return its path.
 
     An existing synthetic clip there is replaced; any other non-empty folder is refused.

@@ -7,7 +7,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ghost_tasks.camera import Camera
 from ghost_tasks.synth.config import SynthConfig, SynthTruth
 
 # Path sampling step for integrating positions from the heading (m); error ~ step^2 * curvature.

@@ -63,6 +63,11 @@ def pixel_rays(config: SynthConfig, camera: Camera) -> PixelRays:
     sky = (SKY_HORIZON * (1.0 - blend) + SKY_ZENITH * blend).astype(np.float32)
     length = np.sqrt(horizontal**2 + direction[1] ** 2)
     return PixelRays(
-        direction.astype(np.float32), valid, horizontal.astype(np.float32), length.astype(np.float32),
-        azimuths, table_index.astype(np.float32), sky,
+        direction.astype(np.float32),
+        valid,
+        horizontal.astype(np.float32),
+        length.astype(np.float32),
+        azimuths,
+        table_index.astype(np.float32),
+        sky,
     )

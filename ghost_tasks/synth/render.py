@@ -10,10 +10,10 @@ import numpy as np
 
 from ghost_tasks import geometry
 from ghost_tasks.synth.config import SynthConfig
-from ghost_tasks.synth.kinematics import PATH_AHEAD_M, plan_clip, plan_with_path
+from ghost_tasks.synth.kinematics import PATH_AHEAD_M, plan_with_path
 from ghost_tasks.synth.rays import PixelRays, pixel_rays
 from ghost_tasks.synth.scene import WALL_STEP_M, Scene, Walls, build_scene
-from ghost_tasks.synth.textures import HAZE, Facades
+from ghost_tasks.synth.textures import HAZE
 
 
 def _footprints(u: np.ndarray, v: np.ndarray) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray, np.ndarray]:
@@ -136,15 +136,21 @@ def _render_frame(
     if np.any(ground_seen):
         axis, major, minor = _footprints(ground_u, ground_v)
         colour = scene.ground.sample(
-            ground_u[ground_seen], ground_v[ground_seen], (axis[0][ground_seen], axis[1][ground_seen]),
-            major[ground_seen], minor[ground_seen],
+            ground_u[ground_seen],
+            ground_v[ground_seen],
+            (axis[0][ground_seen], axis[1][ground_seen]),
+            major[ground_seen],
+            minor[ground_seen],
         )
         image[ground_seen] = _haze(colour, (t_ground * rays.length)[ground_seen], config.fog_distance)
     wall_seen = coverage > 0.0
     if np.any(wall_seen):
         colour = facades.texture.sample(
-            wall_u[wall_seen], wall_v[wall_seen], (wall_axis[0][wall_seen], wall_axis[1][wall_seen]),
-            wall_major[wall_seen], wall_minor[wall_seen],
+            wall_u[wall_seen],
+            wall_v[wall_seen],
+            (wall_axis[0][wall_seen], wall_axis[1][wall_seen]),
+            wall_major[wall_seen],
+            wall_minor[wall_seen],
         )
         colour = _haze(colour, (t_wall * rays.length)[wall_seen], config.fog_distance)
         alpha = coverage[wall_seen][:, None]

@@ -6,7 +6,6 @@ import logging
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from ghost_tasks.synth.config import RoadLayout, SynthConfig

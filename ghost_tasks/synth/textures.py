@@ -104,7 +104,10 @@ def _remap_points(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray
     map_v = np.zeros(rows * width, dtype=np.float32)
     map_u[:count], map_v[:count] = u, v
     sampled = cv2.remap(
-        image, map_u.reshape(rows, width), map_v.reshape(rows, width), cv2.INTER_LINEAR,
+        image,
+        map_u.reshape(rows, width),
+        map_v.reshape(rows, width),
+        cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_REFLECT_101,
     )
     return sampled.reshape(rows * width, -1)[:count].astype(np.float32)

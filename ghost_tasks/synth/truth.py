@@ -32,5 +32,9 @@ def truth_masks(
     for index in range(len(rotations) - horizon_frames):
         window = slice(index, index + horizon_frames + 1)
         track = geometry.ground_track(centers[window], down[window], camera_height)
-        yield index, draw_ribbon(rotations[index], translations[index], track, down[window], camera,
-                                 camera_height, masks)
+        yield (
+            index,
+            draw_ribbon(
+                rotations[index], translations[index], track, down[window], camera, camera_height, masks
+            ),
+        )

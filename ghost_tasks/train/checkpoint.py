@@ -34,7 +34,9 @@ def copy_checkpoint(source: Path, target: Path) -> None:
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """A ghost checkpoint's dict (model, optimizer, epoch, best_val_loss, config); bad files are InputErrors."""
+    """A ghost checkpoint's dict (model, optimizer, epoch, best_val_loss, config).
+
+    Bad files are InputErrors."""
     import torch
 
     path = Path(path)
@@ -42,7 +44,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise InputError(f"checkpoint {path} does not exist")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # noqa: BLE001 - corrupt, truncated or foreign file, one line for the user
+    except Exception as error:
         raise InputError(f"checkpoint {path} is unreadable: {str(error).splitlines()[0]}") from error
     if not isinstance(state, dict) or "model" not in state or "config" not in state:
         raise InputError(f"{path} is not a ghost training checkpoint (no model/config)")

@@ -19,14 +19,23 @@ class TrainConfig:
     loss: LossConfig = LossConfig()  # paper, Eq. loss
     epochs: int = 25  # paper, Pre-training: 25 epochs (Finetuning: 10)
     lr: float = 3e-4  # paper, Pre-training: Adam, 3e-4 (Finetuning: 1e-5)
-    size: tuple[int, int] = (1280, 704)  # paper, Pre-training: 704x1280 (width, height here), sides divisible by 32
+    size: tuple[int, int] = (
+        1280,
+        704,
+    )  # paper, Pre-training: 704x1280 (width, height here), sides divisible by 32
     batch_size: int = 8  # not in the paper; our choice, fits a 24 GB GPU at 704x1280 in bf16 for UNet-R34
-    workers: int | None = None  # DataLoader processes; None: min(16, cpus - 1) on CUDA, 0 on CPU (loop.default_workers)
+    workers: int | None = (
+        None  # DataLoader processes; None: min(16, cpus - 1) on CUDA, 0 on CPU (loop.default_workers)
+    )
     device: str = "auto"  # auto: cuda when available, else cpu
     init: str | None = None  # ghost checkpoint to start from (paper, Finetuning: the pre-trained model)
     resume: bool = False  # continue RUN_DIR/last.pt: model, optimiser and epoch count
-    val_fraction: float = 0.1  # not in the paper (scooter: 1k of 21k frames held out); share of videos, by hash
-    photometric: float = 0.2  # not in the paper (issue 5 allows it): brightness/contrast/saturation +-20%; 0 = off; never flips (driving side)
+    val_fraction: float = (
+        0.1  # not in the paper (scooter: 1k of 21k frames held out); share of videos, by hash
+    )
+    # Not in the paper (issue 5 allows it): brightness/contrast/saturation +-20 %; 0 = off.
+    # Never flips: the driving side is part of the path.
+    photometric: float = 0.2
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
     seed: int = 0  # shuffling and jitter
     skip_damaged: bool = False  # not in the paper: a damaged shard stops training with its name unless set

@@ -42,7 +42,9 @@ def check_size(size: tuple[int, int]) -> None:
     width, height = size
     if width <= 0 or height <= 0 or width % SIZE_MULTIPLE or height % SIZE_MULTIPLE:
         near = "x".join(str(max(SIZE_MULTIPLE, round(v / SIZE_MULTIPLE) * SIZE_MULTIPLE)) for v in size)
-        raise InputError(f"size {width}x{height} is not a multiple of {SIZE_MULTIPLE} on both sides; try {near}")
+        raise InputError(
+            f"size {width}x{height} is not a multiple of {SIZE_MULTIPLE} on both sides; try {near}"
+        )
 
 
 @dataclass(frozen=True)
@@ -166,8 +168,14 @@ class TrainingData:
     label_version: str
 
 
-def open_training_data(store: Any, label_version: str | None, size: tuple[int, int], val_fraction: float,
-                       skip_damaged: bool = False, statuses: tuple[str, ...] = ("ok",)) -> TrainingData:
+def open_training_data(
+    store: Any,
+    label_version: str | None,
+    size: tuple[int, int],
+    val_fraction: float,
+    skip_damaged: bool = False,
+    statuses: tuple[str, ...] = ("ok",),
+) -> TrainingData:
     """Pin a label version (default: the store's latest complete one) and split its frames of
     `statuses` by video (a video counts when it has ok frames; others train as empty masks).
 
@@ -184,14 +192,24 @@ def open_training_data(store: Any, label_version: str | None, size: tuple[int, i
     videos = [v for v, s in zip(table.column("video_id").to_pylist(), frame_statuses) if s == "ok"]
     split = split_by_video(videos, val_fraction)
     logger.info(
-        "label version %s: %d training video(s), %d validation video(s)", version, len(split.train), len(split.val)
+        "label version %s: %d training video(s), %d validation video(s)",
+        version,
+        len(split.train),
+        len(split.val),
     )
 
     def samples(ids: tuple[str, ...]) -> ResizedSamples:
-        return ResizedSamples(store.torch_dataset(version=version, videos=list(ids), statuses=statuses,
-                                                  skip_damaged=skip_damaged), size)
+        return ResizedSamples(
+            store.torch_dataset(
+                version=version, videos=list(ids), statuses=statuses, skip_damaged=skip_damaged
+            ),
+            size,
+        )
 
     train = samples(split.train)
     return TrainingData(
-        train=train, val=train if split.val_is_train else samples(split.val), split=split, label_version=version
+        train=train,
+        val=train if split.val_is_train else samples(split.val),
+        split=split,
+        label_version=version,
     )

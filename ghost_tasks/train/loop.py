@@ -61,8 +61,9 @@ def train(config: TrainConfig, progress: bool = False) -> TrainResult:
     for epoch in range(run.start_epoch + 1, config.epochs + 1):
         _run_epoch(run, epoch, progress)
     if run.start_epoch >= config.epochs:
-        logger.info("%s already holds %d of %d epochs; nothing to do",
-                    run.run_dir, run.start_epoch, config.epochs)
+        logger.info(
+            "%s already holds %d of %d epochs; nothing to do", run.run_dir, run.start_epoch, config.epochs
+        )
     return TrainResult(
         run_dir=str(run.run_dir),
         best_checkpoint=str(run.best_path),
@@ -88,8 +89,9 @@ def _set_up(config: TrainConfig) -> _Run:
     # A resumed run keeps the label version it started on, not one labeled since.
     version = config.label_version or (resumed or {}).get("label_version")
     store = _open_store(config.store)
-    data = open_training_data(store, version, config.size, config.val_fraction, config.skip_damaged,
-                              config.statuses)
+    data = open_training_data(
+        store, version, config.size, config.val_fraction, config.skip_damaged, config.statuses
+    )
 
     cuda = device.type == "cuda"
     if cuda:
@@ -167,7 +169,12 @@ def _run_epoch(run: _Run, epoch: int, progress: bool) -> None:
     }
     logger.info(
         "epoch %d/%d: train_loss %.4f val_loss %.4f val_soft_iou %.4f %.1f images/s",
-        epoch, config.epochs, stats["train_loss"], val_loss, val_iou, stats["images_per_s"],
+        epoch,
+        config.epochs,
+        stats["train_loss"],
+        val_loss,
+        val_iou,
+        stats["images_per_s"],
     )
     run.best_val = min(run.best_val, val_loss)
     content = {
@@ -276,7 +283,11 @@ def train_step(
 
 
 def evaluate(
-    model: torch.nn.Module, loader: Any, device: torch.device, loss_config: LossConfig, max_steps: int | None = None
+    model: torch.nn.Module,
+    loader: Any,
+    device: torch.device,
+    loss_config: LossConfig,
+    max_steps: int | None = None,
 ) -> tuple[float, float]:
     """Mean loss and mean per-image Soft IoU of sigmoid(logits) against the auto-labels."""
     import torch
@@ -302,13 +313,21 @@ def evaluate(
     return float(loss_sum) / count, float(iou_sum) / count
 
 
-def _train_epoch(model, optimizer, loader, device, config: TrainConfig, epoch: int, progress: bool) -> dict[str, Any]:
+def _train_epoch(
+    model, optimizer, loader, device, config: TrainConfig, epoch: int, progress: bool
+) -> dict[str, Any]:
     import torch
     from tqdm import tqdm
 
     model.train()
     total = len(loader) if config.max_steps is None else min(len(loader), config.max_steps)
-    bar = tqdm(total=total, desc=f"epoch {epoch}/{config.epochs}", unit="batch", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=total,
+        desc=f"epoch {epoch}/{config.epochs}",
+        unit="batch",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     loss_sum = torch.zeros((), device=device)
     images_seen, data_wait = 0, 0.0
     start = time.perf_counter()
@@ -353,13 +372,17 @@ def _check_config(config: TrainConfig) -> None:
         given = ", ".join(config.statuses) or "none"
         raise InputError(f"statuses must be some of {', '.join(STATUSES)}, got {given}")
     if config.resume and config.init:
-        raise InputError("--resume continues a run, --init starts a new one from a checkpoint: pass one of them")
+        raise InputError(
+            "--resume continues a run, --init starts a new one from a checkpoint: pass one of them"
+        )
 
 
 def _resume_state(config: TrainConfig, last_path: Path, metrics_path: Path) -> dict[str, Any] | None:
     if not config.resume:
         if last_path.exists() or metrics_path.exists():
-            raise InputError(f"{config.run_dir} already holds a run; pass --resume to continue it or pick a new --run-dir")
+            raise InputError(
+                f"{config.run_dir} already holds a run; pass --resume to continue it or pick a new --run-dir"
+            )
         return None
     if not last_path.exists():
         raise InputError(f"nothing to resume: {last_path} does not exist")
@@ -376,9 +399,14 @@ def _resume_state(config: TrainConfig, last_path: Path, metrics_path: Path) -> d
 def _check_same_model(state: dict[str, Any], config: TrainConfig, path: Any) -> None:
     saved = TrainConfig.from_dict(state["config"])
     if encoder_name(saved.model) != encoder_name(config.model) or saved.model.arch != config.model.arch:
-        raise InputError(f"checkpoint {path} is a {saved.model.arch} ({encoder_name(saved.model)}), not {config.model.arch}")
+        raise InputError(
+            f"checkpoint {path} is a {saved.model.arch} ({encoder_name(saved.model)}), not "
+            f"{config.model.arch}"
+        )
     if config.resume and tuple(saved.size) != tuple(config.size):
-        raise InputError(f"checkpoint {path} trained at {saved.size[0]}x{saved.size[1]}; resume with the same --size")
+        raise InputError(
+            f"checkpoint {path} trained at {saved.size[0]}x{saved.size[1]}; resume with the same --size"
+        )
 
 
 def _last_record(metrics_path: Path) -> dict[str, Any]:

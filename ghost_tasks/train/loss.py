@@ -42,7 +42,9 @@ class LossConfig:
         return self.eps * -self.log_clip
 
 
-def asymmetric_loss(logits: torch.Tensor, target: torch.Tensor, config: LossConfig = LossConfig()) -> torch.Tensor:
+def asymmetric_loss(
+    logits: torch.Tensor, target: torch.Tensor, config: LossConfig = LossConfig()
+) -> torch.Tensor:
     """Mean per-pixel loss; `target` holds path probabilities in [0, 1] (soft at resized edges).
 
     Computed in float32 through logsigmoid, so bf16 logits neither overflow nor lose the clip.

@@ -28,7 +28,9 @@ _WARNED: set[str] = set()  # encoders whose missing weights were already reporte
 @dataclass(frozen=True)
 class ModelConfig:
     arch: str = "unet-resnet34"  # paper, Trajectory as Segmentation: UNet, ResNet34 encoder
-    segformer_encoder: str = "mit_b2"  # paper names SegFormer without a size; B2 ~ UNet-R34 size (24.7M vs 24.4M params)
+    segformer_encoder: str = (
+        "mit_b2"  # paper names SegFormer without a size; B2 ~ UNet-R34 size (24.7M vs 24.4M params)
+    )
     pretrained: bool = True  # paper: encoder initialised with ImageNet weights
     encoder_weights: str | None = None  # a local weights file; None: look in the HF / torch hub caches
 
@@ -46,10 +48,14 @@ class Architecture:
 # One entry per architecture: the CLI's --arch choices and the config check read this.
 ARCHITECTURES: dict[str, Architecture] = {
     "unet-resnet34": Architecture(
-        "unet", lambda config: "resnet34", 32, "paper, Trajectory as Segmentation: UNet, ResNet34 encoder"),
+        "unet", lambda config: "resnet34", 32, "paper, Trajectory as Segmentation: UNet, ResNet34 encoder"
+    ),
     "segformer": Architecture(
-        "segformer", lambda config: config.segformer_encoder, 32,
-        "paper's alternative; encoder ModelConfig.segformer_encoder (mit_b2)"),
+        "segformer",
+        lambda config: config.segformer_encoder,
+        32,
+        "paper's alternative; encoder ModelConfig.segformer_encoder (mit_b2)",
+    ),
 }
 
 
@@ -58,7 +64,9 @@ def architecture(config: ModelConfig) -> Architecture:
     try:
         return ARCHITECTURES[config.arch]
     except KeyError:
-        raise InputError(f"unknown architecture {config.arch!r}; choose one of {', '.join(ARCHITECTURES)}") from None
+        raise InputError(
+            f"unknown architecture {config.arch!r}; choose one of {', '.join(ARCHITECTURES)}"
+        ) from None
 
 
 def encoder_name(config: ModelConfig) -> str:
@@ -70,8 +78,9 @@ def build_model(config: ModelConfig) -> torch.nn.Module:
     import segmentation_models_pytorch as smp
 
     name = encoder_name(config)
-    model = smp.create_model(architecture(config).smp_arch, encoder_name=name, encoder_weights=None, classes=1,
-                             activation=None)
+    model = smp.create_model(
+        architecture(config).smp_arch, encoder_name=name, encoder_weights=None, classes=1, activation=None
+    )
     if config.pretrained:
         path = find_encoder_weights(name, config.encoder_weights)
         if path is None:
@@ -120,7 +129,7 @@ def _hf_cached(name: str) -> Path | None:
                     local_files_only=True,
                 )
             )
-        except Exception:  # noqa: BLE001 - any miss (no entry, no snapshot) means "not cached"
+        except Exception:
             continue
     return None
 
@@ -146,7 +155,7 @@ def load_encoder_weights(encoder: torch.nn.Module, path: Path) -> None:
             state = load_file(str(path), device="cpu")
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as error:  # noqa: BLE001 - unreadable file, reported in one line
+    except Exception as error:
         raise InputError(f"cannot read encoder weights {path}: {error}") from error
     for key in ("state_dict", "model"):
         if isinstance(state, dict) and isinstance(state.get(key), dict):

@@ -1,4 +1,4 @@
-"""Inference: path probabilities for RGB frames, and the `ghost predict` writer for images, folders and videos.
+"""Inference: path probabilities for RGB frames, and `ghost predict` for images, folders and videos.
 
 The output is sigmoid(logits) as is, not thresholded (paper, Trajectory as Segmentation: the
 probabilities keep the model's confidence and its several hypotheses), at the input's own size.
@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import collections
 import logging
-from dataclasses import replace
 from collections.abc import Iterable, Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -32,7 +32,9 @@ logger = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (*FRAME_SUFFIXES, ".webp")
 
 
-def load_model(checkpoint_path: str | Path, device: str = "auto") -> tuple[torch.nn.Module, tuple[int, int], torch.device]:
+def load_model(
+    checkpoint_path: str | Path, device: str = "auto"
+) -> tuple[torch.nn.Module, tuple[int, int], torch.device]:
     """The trained network in eval mode on `device`, and the (width, height) it was trained at."""
     import torch
 
@@ -45,7 +47,9 @@ def load_model(checkpoint_path: str | Path, device: str = "auto") -> tuple[torch
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as error:
-        raise InputError(f"checkpoint {checkpoint_path} does not match its {config.model.arch} config") from error
+        raise InputError(
+            f"checkpoint {checkpoint_path} does not match its {config.model.arch} config"
+        ) from error
     cuda = torch_device.type == "cuda"
     model.to(torch_device, memory_format=torch.channels_last if cuda else torch.contiguous_format).eval()
     return model, tuple(config.size), torch_device
@@ -63,7 +67,9 @@ def predict_probabilities(
     return _probabilities(load_model(checkpoint_path, device), images, batch_size)
 
 
-def _probabilities(loaded: tuple[Any, tuple[int, int], Any], images: Iterable[np.ndarray], batch_size: int = 8) -> Iterator[np.ndarray]:
+def _probabilities(
+    loaded: tuple[Any, tuple[int, int], Any], images: Iterable[np.ndarray], batch_size: int = 8
+) -> Iterator[np.ndarray]:
     import numpy as np
     import torch
 
@@ -94,7 +100,13 @@ def _probabilities(loaded: tuple[Any, tuple[int, int], Any], images: Iterable[np
         yield from flush()
 
 
-def predict_path(input_path: str | Path, checkpoint_path: str | Path, out_dir: str | Path, overlay: bool = False, device: str = "auto") -> list[Path]:
+def predict_path(
+    input_path: str | Path,
+    checkpoint_path: str | Path,
+    out_dir: str | Path,
+    overlay: bool = False,
+    device: str = "auto",
+) -> list[Path]:
     """Write 8-bit probability PNGs (p x 255) for an image, a folder of images or a video.
 
     Image `a.jpg` -> OUT/a.png (+ OUT/a.overlay.png); video `v.mp4` -> OUT/v/000000.png per
@@ -114,18 +126,27 @@ def predict_path(input_path: str | Path, checkpoint_path: str | Path, out_dir: s
         return np.round(prob * 255).astype(np.uint8)
 
     if source.is_dir() or source.suffix.lower() in IMAGE_SUFFIXES:
-        files = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES) if source.is_dir() else [source]
+        files = (
+            sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+            if source.is_dir()
+            else [source]
+        )
         if not files:
             raise InputError(f"no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in {source}")
         frames = (_read_rgb(p) for p in files)
         for path, (frame, prob) in zip(files, _with_frames(loaded, frames)):
             written.append(_write_png(out / f"{path.stem}.png", to_png(prob)))
             if overlay:
-                written.append(_write_png(out / f"{path.stem}.overlay.png", overlay_red(frame, prob)[..., ::-1]))
+                written.append(
+                    _write_png(out / f"{path.stem}.overlay.png", overlay_red(frame, prob)[..., ::-1])
+                )
         return written
 
     if source.suffix.lower() not in VIDEO_SUFFIXES:
-        raise InputError(f"{source} is neither an image ({', '.join(sorted(IMAGE_SUFFIXES))}) nor a video ({', '.join(sorted(VIDEO_SUFFIXES))})")
+        raise InputError(
+            f"{source} is neither an image ({', '.join(sorted(IMAGE_SUFFIXES))}) nor a video "
+            f"({', '.join(sorted(VIDEO_SUFFIXES))})"
+        )
     capture = cv2.VideoCapture(str(source))
     if not capture.isOpened():
         raise InputError(f"cannot open video {source}")
@@ -140,7 +161,9 @@ def predict_path(input_path: str | Path, checkpoint_path: str | Path, out_dir: s
                 if writer is None:
                     video_path = out / f"{source.stem}.overlay.mp4"
                     height, width = frame.shape[:2]
-                    writer = cv2.VideoWriter(str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+                    writer = cv2.VideoWriter(
+                        str(video_path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height)
+                    )
                     if not writer.isOpened():
                         raise InputError(f"cannot write video {video_path} (no mp4v encoder in this OpenCV)")
                     written.append(video_path)

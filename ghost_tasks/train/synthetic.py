@@ -24,12 +24,19 @@ def road_sample(index: int, seed: int, size: tuple[int, int]) -> tuple[np.ndarra
     sky = np.array((120, 170, 230), np.float32) * (1 - 0.5 * rows)
     ground = np.array((110, 110, 105), np.float32) + 20 * rows
     horizon = height // 2
-    image = np.where(np.arange(height)[:, None, None] < horizon, sky, ground) * np.ones((1, width, 1), np.float32)
+    image = np.where(np.arange(height)[:, None, None] < horizon, sky, ground) * np.ones(
+        (1, width, 1), np.float32
+    )
     image += rng.normal(0, 4, image.shape).astype(np.float32)
     centre = width / 2 + (index % 5 - 2) * width / 16 + (seed % 3 - 1) * width / 12
     top, bottom = horizon + height // 40, height - 1
     polygon = np.array(
-        [(centre - width * 0.05, top), (centre + width * 0.05, top), (centre + width * 0.3, bottom), (centre - width * 0.3, bottom)],
+        [
+            (centre - width * 0.05, top),
+            (centre + width * 0.05, top),
+            (centre + width * 0.3, bottom),
+            (centre - width * 0.3, bottom),
+        ],
         np.int32,
     )
     mask = np.zeros((height, width), np.uint8)
@@ -38,7 +45,9 @@ def road_sample(index: int, seed: int, size: tuple[int, int]) -> tuple[np.ndarra
     return np.clip(image, 0, 255).astype(np.uint8), mask
 
 
-def write_synthetic_store(uri: str, videos: dict[str, int], size: tuple[int, int], version: str = "synthetic-v1") -> str:
+def write_synthetic_store(
+    uri: str, videos: dict[str, int], size: tuple[int, int], version: str = "synthetic-v1"
+) -> str:
     """Commit frames and one complete label version of synthetic `videos` (id -> frame count) at `uri`."""
     import cv2
 
@@ -57,8 +66,11 @@ def write_synthetic_store(uri: str, videos: dict[str, int], size: tuple[int, int
         for i in range(count):
             image, mask = road_sample(i, seed, size)
             frames.append({"frame_index": i, "timestamp_s": i / 10, "image": png(image[..., ::-1])})
-            labels.append(LabelRow(frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0,
-                                   mask=mask))
+            labels.append(
+                LabelRow(
+                    frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0, mask=mask
+                )
+            )
         store.commit_frames(video_id, {"source": "synthetic"}, [store.write_frame_chunk(video_id, 0, frames)])
         chunk = store.write_label_chunk(video_id, version, 0, labels, model_files={})
         store.commit_labels(video_id, version, config={"synthetic": True}, summary={}, chunk_uris=[chunk])

@@ -202,17 +202,36 @@ def write_straight_store(uri: str, tmp_dir: Path, with_model: bool = True) -> st
     frames, labels = [], []
     full = np.full((TRUTH_SIZE[1], TRUTH_SIZE[0]), 255, np.uint8)
     for index in range(STRAIGHT_FRAMES):
-        frames.append({"frame_index": index, "timestamp_s": index / 10,
-                       "image": png(np.full((TRUTH_SIZE[1], TRUTH_SIZE[0], 3), 90, np.uint8))})
+        frames.append(
+            {
+                "frame_index": index,
+                "timestamp_s": index / 10,
+                "image": png(np.full((TRUTH_SIZE[1], TRUTH_SIZE[0], 3), 90, np.uint8)),
+            }
+        )
         status = "ok" if index < 10 else "null" if index == 10 else "no_future"
         mask = (left_half_mask() if index % 2 == 0 else full) if status == "ok" else None
-        labels.append(LabelRow(index, index / 10, status, camera_height=STRAIGHT_HEIGHT if status == "ok" else None,
-                               model_id=0, mask=mask, keyframe=index))
+        labels.append(
+            LabelRow(
+                index,
+                index / 10,
+                status,
+                camera_height=STRAIGHT_HEIGHT if status == "ok" else None,
+                model_id=0,
+                mask=mask,
+                keyframe=index,
+            )
+        )
     store.commit_frames(video, {"source": "straight"}, [store.write_frame_chunk(video, 0, frames)])
     models = {0: colmap_model_files(*straight_poses(), tmp_dir / "model")} if with_model else {}
     chunk = store.write_label_chunk(video, STORE_VERSION, 0, labels, model_files=models)
-    store.commit_labels(video, STORE_VERSION, config=LabelConfig().version_dict(),
-                        summary={"camera_heights": {"0/0": STRAIGHT_HEIGHT}}, chunk_uris=[chunk])
+    store.commit_labels(
+        video,
+        STORE_VERSION,
+        config=LabelConfig().version_dict(),
+        summary={"camera_heights": {"0/0": STRAIGHT_HEIGHT}},
+        chunk_uris=[chunk],
+    )
     return uri
 
 
@@ -232,6 +251,17 @@ def tiny_checkpoint(tmp_path_factory) -> tuple[Path, str]:
     torch.set_num_threads(1)  # a shared 2-core machine: see tests/train/conftest.py
     folder = tmp_path_factory.mktemp("tiny-model")
     store = write_synthetic_store(str(folder / "store"), {"clip-a": 4, "clip-b": 4}, (320, 160), "test-v1")
-    result = train(TrainConfig(store=store, run_dir=str(folder / "run"), model=ModelConfig(pretrained=False),
-                               size=(256, 128), batch_size=2, epochs=1, max_steps=1, device="cpu", workers=0))
+    result = train(
+        TrainConfig(
+            store=store,
+            run_dir=str(folder / "run"),
+            model=ModelConfig(pretrained=False),
+            size=(256, 128),
+            batch_size=2,
+            epochs=1,
+            max_steps=1,
+            device="cpu",
+            workers=0,
+        )
+    )
     return Path(result.best_checkpoint), store

@@ -53,8 +53,17 @@ def test_evaluate_predictions_end_to_end(openlane, tmp_path, capsys):
     cv2.imwrite(str(predictions / f"{USABLE[0]}.png"), np.zeros((900, 1600), np.uint8))  # score 0
     # USABLE[-1] has no prediction: counted, not scored.
     out_json, report_dir = tmp_path / "metrics.json", tmp_path / "report"
-    argv = ["evaluate", "--openlanev2", str(openlane.root), "--predictions", str(predictions),
-            "--json", str(out_json), "--report", str(report_dir)]
+    argv = [
+        "evaluate",
+        "--openlanev2",
+        str(openlane.root),
+        "--predictions",
+        str(predictions),
+        "--json",
+        str(out_json),
+        "--report",
+        str(report_dir),
+    ]
     assert main(argv) == 0
     metrics = json.loads(out_json.read_text())
     assert metrics["frames"] == 10 and metrics["skipped"] == 10 and metrics["missing_predictions"] == 1
@@ -74,8 +83,11 @@ def test_evaluate_predictions_end_to_end(openlane, tmp_path, capsys):
 def test_multilane_subset_is_null_when_empty(openlane, tmp_path):
     _eval_gt(openlane, tmp_path / "gt")
     result = evaluate(
-        EvalConfig(openlane.root, predictions_dir=tmp_path / "gt",
-                   ground_truth=GroundTruthConfig(multilane_min_lanes=10))
+        EvalConfig(
+            openlane.root,
+            predictions_dir=tmp_path / "gt",
+            ground_truth=GroundTruthConfig(multilane_min_lanes=10),
+        )
     )
     assert result.soft_iou == pytest.approx(1.0) and result.frames == 11
     assert result.soft_iou_multilane is None and result.frames_multilane == 0
@@ -92,8 +104,13 @@ def test_evaluate_checkpoint_runs_the_model_on_the_images(openlane_with_images, 
 
     monkeypatch.setattr("ghost_tasks.train.predict.predict_probabilities", fake_predict)
     result = evaluate(
-        EvalConfig(openlane_with_images.root, checkpoint=tmp_path / "best.pt", device="cpu",
-                   report_dir=tmp_path / "report", json_path=tmp_path / "m.json")
+        EvalConfig(
+            openlane_with_images.root,
+            checkpoint=tmp_path / "best.pt",
+            device="cpu",
+            report_dir=tmp_path / "report",
+            json_path=tmp_path / "m.json",
+        )
     )
     assert len(seen) == 11 and seen[0] == (str(tmp_path / "best.pt"), "cpu", (450, 800, 3))
     # Ground truth follows the model's output size (800x450 photos): compare with eval-gt --size.
@@ -113,7 +130,9 @@ def test_corrupt_and_missing_inputs_are_one_line_errors(openlane, tmp_path, caps
     message = capsys.readouterr().err.strip()
     assert message.startswith("ghost: error:") and timestamp(3) in message and "\n" not in message
     with pytest.raises(InputError, match="no such split"):
-        evaluate(EvalConfig(openlane.root, predictions_dir=tmp_path, ground_truth=GroundTruthConfig(split="test")))
+        evaluate(
+            EvalConfig(openlane.root, predictions_dir=tmp_path, ground_truth=GroundTruthConfig(split="test"))
+        )
     data = json.loads(openlane.info_path(4).read_text())
     del data["sensor"]["CAM_FRONT"]["extrinsic"]
     openlane.info_path(4).write_text(json.dumps(data))

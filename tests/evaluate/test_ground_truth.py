@@ -17,7 +17,7 @@ from ghost_tasks.evaluate.ground_truth import (
     segment_reachability,
 )
 from ghost_tasks.evaluate.reachability import ReachedLane
-from tests.evaluate.conftest import CAMERA_FORWARD, CAMERA_HEIGHT, K, SPLIT
+from tests.evaluate.conftest import CAMERA_FORWARD, CAMERA_HEIGHT, SPLIT, K
 
 
 def _pixel(x_ego: float, y_ego: float) -> tuple[int, int]:

@@ -77,7 +77,9 @@ def test_merge_keeps_the_shortest_route():
     start = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     successors[3, [0, 1]] = True
     successors[0, 2] = successors[1, 2] = True
-    reached = {lane.index: lane for lane in reachable_lanes([short, detour, merged, start], successors, 3, 30.0)}
+    reached = {
+        lane.index: lane for lane in reachable_lanes([short, detour, merged, start], successors, 3, 30.0)
+    }
     # The ego sits at the end of the start lane: 5 m via `short`, not 20 m via `detour`.
     assert reached[2].distance_to_start == pytest.approx(5.0)
     assert reached[2].length == pytest.approx(25.0)
@@ -118,7 +120,9 @@ def test_reachable_sets_and_clipped_lengths(reachability, index):
 
 
 def test_clipped_geometry_in_the_ego_frame(reachability):
-    reached = {NAME_OF_ID[reachability[0].frame.lanes[lane.index].lane_id]: lane for lane in reachability[0].reached}
+    reached = {
+        NAME_OF_ID[reachability[0].frame.lanes[lane.index].lane_id]: lane for lane in reachability[0].reached
+    }
     np.testing.assert_allclose(reached["A"].points[0], [0.0, 0.0, 0.0], atol=1e-9)  # starts at the ego
     np.testing.assert_allclose(reached["A"].points[-1], [32.0, 0.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(reached["B"].points[-1], [50.0, 0.0, 0.0], atol=1e-9)

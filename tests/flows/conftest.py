@@ -16,13 +16,13 @@ os.environ["PREFECT_HOME"] = tempfile.mkdtemp(prefix="ghost-prefect-home-")
 os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
 
-import pytest  # noqa: E402
-from prefect import tags  # noqa: E402
-from prefect.client.orchestration import get_client  # noqa: E402
-from prefect.client.schemas.filters import TaskRunFilter, TaskRunFilterTags  # noqa: E402
-from prefect.testing.utilities import prefect_test_harness  # noqa: E402
+import pytest
+from prefect import tags
+from prefect.client.orchestration import get_client
+from prefect.client.schemas.filters import TaskRunFilter, TaskRunFilterTags
+from prefect.testing.utilities import prefect_test_harness
 
-from flows.settings import Execution, LabelSettings  # noqa: E402
+from flows.settings import Execution, LabelSettings
 
 CLIP_FRAMES = 70  # min_frames is 20; 70 leaves 20 frames with a full 5 s future
 CLIP_SIZE = (320, 180)
@@ -32,8 +32,7 @@ THREADS = Execution(runner="threads", max_workers=2)
 
 
 def render_clip(out: Path, seed: int, turn: str, frames: int = CLIP_FRAMES) -> Path:
-    from ghost_tasks.synth import SynthConfig
-    from ghost_tasks.synth import write_synthetic_clip
+    from ghost_tasks.synth import SynthConfig, write_synthetic_clip
 
     config = SynthConfig(frames=frames, width=CLIP_SIZE[0], height=CLIP_SIZE[1], seed=seed, turn=turn)
     return write_synthetic_clip(out, config, progress=False) / "video.mp4"
@@ -91,6 +90,7 @@ def dask_address():
     import distributed  # test dependencies ([test] extra): a missing one fails, never skips
     import prefect_dask  # noqa: F401
 
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         yield cluster.scheduler_address

@@ -43,7 +43,11 @@ def test_dataset_labels_good_clips_and_reports_the_corrupt_one(labeled_store):
 
 def test_run_artifacts_table_and_report_with_overlays(labeled_store):
     rows = json.loads(latest_artifact("ghost-label-videos").data)
-    assert {row["video"]: row["status"] for row in rows} == {"a.mp4": "labeled", "b.mp4": "labeled", "bad.mp4": "failed"}
+    assert {row["video"]: row["status"] for row in rows} == {
+        "a.mp4": "labeled",
+        "b.mp4": "labeled",
+        "bad.mp4": "failed",
+    }
     assert {"frames", "yield", "null frames", "camera height", "models", "seconds"} <= set(rows[0])
     report = latest_artifact("ghost-label-report").data
     assert "InputError" in report and report.count("data:image/jpeg;base64,") >= 2
@@ -65,7 +69,9 @@ def test_relabel_on_dask_labels_only_the_new_clip(labeled_store, inbox, dask_add
     shutil.copy(render_clip(tmp_path / "c", seed=2, turn="s"), inbox / "c.mp4")
     execution = Execution(runner="dask", address=dask_address)
     with tags("relabel"):
-        result = relabel(inbox=str(inbox), store=labeled_store["store"], labeling=LABELING, execution=execution)
+        result = relabel(
+            inbox=str(inbox), store=labeled_store["store"], labeling=LABELING, execution=execution
+        )
     videos = by_name(result)
     assert result["counts"] == {"labeled": 1, "already labeled": 2, "failed": 1}
     assert videos["c.mp4"]["status"] == "labeled"
@@ -81,8 +87,12 @@ def test_dataset_flow_on_dask_reuses_the_store(labeled_store, inbox, dask_addres
 
     inputs = [str(inbox / "a.mp4"), str(inbox / "b.mp4")]
     with tags("dask-dataset"):
-        result = dataset(store=labeled_store["store"], inputs=inputs, labeling=LABELING,
-                         execution=Execution(runner="dask", address=dask_address))
+        result = dataset(
+            store=labeled_store["store"],
+            inputs=inputs,
+            labeling=LABELING,
+            execution=Execution(runner="dask", address=dask_address),
+        )
     assert result["counts"] == {"labeled": 0, "already labeled": 2, "failed": 0}
     ingests = [run for run in task_runs("dask-dataset") if run.name.startswith("ingest ")]
     assert sorted(run.state_name for run in ingests) == ["Completed", "Completed"]
@@ -91,6 +101,8 @@ def test_dataset_flow_on_dask_reuses_the_store(labeled_store, inbox, dask_addres
 def test_relabel_all_with_an_unchanged_config_has_nothing_to_do(labeled_store, inbox):
     from flows.relabel import relabel
 
-    result = relabel(inbox=str(inbox), store=labeled_store["store"], all=True, labeling=LABELING, execution=THREADS)
+    result = relabel(
+        inbox=str(inbox), store=labeled_store["store"], all=True, labeling=LABELING, execution=THREADS
+    )
     assert result["counts"]["labeled"] == 0
     assert result["counts"]["already labeled"] == len(open_store(labeled_store["store"]).videos())

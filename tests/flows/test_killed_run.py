@@ -30,7 +30,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def staged(store_root: Path) -> set[str]:
-    return {str(path.relative_to(store_root)) for path in (store_root / "labels").rglob("*.parquet")} if (store_root / "labels").exists() else set()
+    return (
+        {str(path.relative_to(store_root)) for path in (store_root / "labels").rglob("*.parquet")}
+        if (store_root / "labels").exists()
+        else set()
+    )
 
 
 def label_rows(store_uri: str) -> list[tuple]:
@@ -38,9 +42,13 @@ def label_rows(store_uri: str) -> list[tuple]:
     version = store.latest_version()
     rows = store.labels(version)
     masks = []
-    for video_id, frame, has_mask in zip(*(rows[name].to_pylist() for name in ("video_id", "frame_index", "has_mask"))):
+    for video_id, frame, has_mask in zip(
+        *(rows[name].to_pylist() for name in ("video_id", "frame_index", "has_mask"))
+    ):
         masks.append(store.read_mask(video_id, version, frame) if has_mask else None)
-    return list(zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist(), rows["model_id"].to_pylist(), masks))
+    return list(
+        zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist(), rows["model_id"].to_pylist(), masks)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -50,23 +58,48 @@ def clip(tmp_path_factory) -> Path:
 
 def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
     store_root = tmp_path / "store"
-    command = [sys.executable, "-m", "ghost_cli", "flow", "dataset", "--inputs", str(clip), "--store", str(store_root),
-               "--size", "native", "--camera-model", "SIMPLE_RADIAL", "--chunk-frames", "50", "--threads", "1",
-               "--runner", "dask", "--address", dask_address]
+    command = [
+        sys.executable,
+        "-m",
+        "ghost_cli",
+        "flow",
+        "dataset",
+        "--inputs",
+        str(clip),
+        "--store",
+        str(store_root),
+        "--size",
+        "native",
+        "--camera-model",
+        "SIMPLE_RADIAL",
+        "--chunk-frames",
+        "50",
+        "--threads",
+        "1",
+        "--runner",
+        "dask",
+        "--address",
+        dask_address,
+    ]
     env = {**os.environ, "PREFECT_API_URL": PREFECT_API_URL.value(), "PYTHONPATH": str(ROOT)}
-    flow_process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                    start_new_session=True)
+    flow_process = subprocess.Popen(
+        command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True
+    )
     deadline = time.monotonic() + 300
     while not staged(store_root) and flow_process.poll() is None and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert flow_process.poll() is None, f"the flow ended before any unit was staged: {flow_process.stderr.read()[-2000:]}"
+    assert flow_process.poll() is None, (
+        f"the flow ended before any unit was staged: {flow_process.stderr.read()[-2000:]}"
+    )
     os.killpg(flow_process.pid, signal.SIGKILL)  # the flow and everything it started
     flow_process.wait()
     time.sleep(2)  # a Dask worker may still finish the unit in hand: let it land or not
     before = staged(store_root)
     assert before and open_store(str(store_root)).latest_version() is None  # staged, never committed
 
-    resumed = dataset(store=str(store_root), inputs=[str(clip)], labeling=UNITS, execution=Execution(max_workers=2))
+    resumed = dataset(
+        store=str(store_root), inputs=[str(clip)], labeling=UNITS, execution=Execution(max_workers=2)
+    )
     assert resumed["counts"] == {"labeled": 1, "already labeled": 0, "failed": 0}, resumed
     store = open_store(str(store_root))
     assert verify(store) == []

@@ -26,7 +26,9 @@ RELATIVE_STORE = "./data/store"  # the Makefile's STORE, as a user types it
 
 
 def label(clip: Path) -> dict:
-    [video] = dataset(store=RELATIVE_STORE, inputs=[str(clip)], labeling=LABELING, execution=THREADS)["videos"]
+    [video] = dataset(store=RELATIVE_STORE, inputs=[str(clip)], labeling=LABELING, execution=THREADS)[
+        "videos"
+    ]
     return video
 
 
@@ -42,7 +44,10 @@ class CountingLabeler:
 
     def __call__(self, frame_paths, chunk, num_video_frames, work_dir, config, progress=None) -> ChunkLabels:
         self.calls += 1
-        labels = tuple(FrameLabel(index, "unregistered", "stand-in", None, None, None) for index in range(chunk.own_start, chunk.own_stop))
+        labels = tuple(
+            FrameLabel(index, "unregistered", "stand-in", None, None, None)
+            for index in range(chunk.own_start, chunk.own_stop)
+        )
         sfm = SfmResult((), "SIMPLE_RADIAL", (), ("stand-in labeler",))
         return ChunkLabels(chunk, labels, sfm, {}, np.arange(chunk.start, chunk.stop), {})
 
@@ -96,7 +101,9 @@ def rerun(clip: Path, store_root: Path, monkeypatch) -> tuple[dict, int]:
     assert video["status"] == "labeled", video["reason"]
     store = open_store(str(store_root))
     assert verify(store) == []
-    assert store.labels()["frame_index"].to_pylist() == list(range(video["summary"]["frames"]))  # each frame once
+    assert store.labels()["frame_index"].to_pylist() == list(
+        range(video["summary"]["frames"])
+    )  # each frame once
     return video, labeler.calls
 
 
@@ -126,7 +133,11 @@ def test_a_damaged_staged_shard_is_labeled_again(clip, failed_commit_store, monk
 def test_reuse_staged_false_labels_every_chunk_again(clip, failed_commit_store, monkeypatch):
     labeler = CountingLabeler()
     monkeypatch.setattr(pipeline, "label_chunk", labeler)
-    [video] = dataset(store=RELATIVE_STORE, inputs=[str(clip)], labeling=LABELING,
-                      execution=THREADS.model_copy(update={"reuse_staged": False}))["videos"]
+    [video] = dataset(
+        store=RELATIVE_STORE,
+        inputs=[str(clip)],
+        labeling=LABELING,
+        execution=THREADS.model_copy(update={"reuse_staged": False}),
+    )["videos"]
     assert video["status"] == "labeled" and labeler.calls == 1
     assert os.path.isdir(failed_commit_store)

@@ -47,7 +47,10 @@ def test_transient_ingest_error_is_retried_and_input_error_is_not(monkeypatch):
 
     @flow
     def ingest_both():
-        good, bad = fast_ingest.submit("good.mp4", "memory://s", None), fast_ingest.submit("bad.mp4", "memory://s", None)
+        good, bad = (
+            fast_ingest.submit("good.mp4", "memory://s", None),
+            fast_ingest.submit("bad.mp4", "memory://s", None),
+        )
         return good.result().num_frames, bad.state.is_failed() or bad.wait() or True
 
     assert ingest_both()[0] == 30
@@ -60,7 +63,9 @@ def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
     def fake_label(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
         calls.append((store_uri, reuse_staged))
         progress(ProgressEvent(Stage.MATCH, 1, 4, "chunk 0"))
-        return ChunkOutcome(video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1)
+        return ChunkOutcome(
+            video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1
+        )
 
     monkeypatch.setattr(tasks.pipeline, "label_video_chunk", fake_label)
     chunk = Chunk(chunk_index=0, start=0, own_start=0, own_stop=30, stop=30)
@@ -75,8 +80,9 @@ def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
 
 
 def test_missing_ray_is_one_clear_error(monkeypatch):
-    import prefect_dask  # noqa: F401 (a test dependency: missing, the test fails)
     import sys
+
+    import prefect_dask  # noqa: F401 (a test dependency: missing, the test fails)
 
     monkeypatch.setitem(sys.modules, "prefect_ray", None)  # `import prefect_ray` now raises ImportError
     with pytest.raises(GhostError, match=r"pip install -e '\.\[ray\]'"):
@@ -101,10 +107,16 @@ def test_cli_maps_flags_to_the_label_config(capsys):
 
 def test_the_progress_artifact_shows_the_event_and_spares_the_api(monkeypatch):
     sent = []
-    monkeypatch.setattr(tasks, "create_progress_artifact", lambda percent, description: sent.append(
-        (percent, description)) or "artifact-1")
-    monkeypatch.setattr(tasks, "update_progress_artifact", lambda artifact_id, percent, description: sent.append(
-        (percent, description)))
+    monkeypatch.setattr(
+        tasks,
+        "create_progress_artifact",
+        lambda percent, description: sent.append((percent, description)) or "artifact-1",
+    )
+    monkeypatch.setattr(
+        tasks,
+        "update_progress_artifact",
+        lambda artifact_id, percent, description: sent.append((percent, description)),
+    )
     artifact = tasks.ProgressArtifact("video-x chunk 0", step=10.0)
     for done in range(0, 101):  # one event per pair: only every 10 % reaches the API
         artifact(ProgressEvent(Stage.MATCH, done, 100, "chunk 0"))

@@ -30,7 +30,13 @@ def make_model(
     obs_frame, obs_point, obs_xy = [], [], []
     for row, frame in enumerate(frames):
         pixels, valid = project_points(camera, ground_points @ rotations[row].T + translations[row])
-        inside = valid & (pixels[:, 0] >= 0) & (pixels[:, 0] < camera.width) & (pixels[:, 1] >= 0) & (pixels[:, 1] < camera.height)
+        inside = (
+            valid
+            & (pixels[:, 0] >= 0)
+            & (pixels[:, 0] < camera.width)
+            & (pixels[:, 1] >= 0)
+            & (pixels[:, 1] < camera.height)
+        )
         for point in np.nonzero(inside)[0]:
             obs_frame.append(frame)
             obs_point.append(point)
@@ -58,13 +64,20 @@ def pinhole() -> Camera:
 def straight_drive(pinhole):
     """60 frames driving straight along +z at 1 unit/frame, camera 1.5 units above a flat road (y down)."""
 
-    def build(camera_height: float = 1.5, outlier_fraction: float = 0.0, seed: int = 0, frames: int = 60) -> SparseModel:
+    def build(
+        camera_height: float = 1.5, outlier_fraction: float = 0.0, seed: int = 0, frames: int = 60
+    ) -> SparseModel:
         rng = np.random.default_rng(seed)
         centers = np.stack([np.zeros(frames), np.zeros(frames), np.arange(frames, dtype=float)], axis=1)
         count = 4000
-        ground = np.stack([rng.uniform(-4, 4, count), np.full(count, camera_height), rng.uniform(0, frames + 20, count)], axis=1)
+        ground = np.stack(
+            [rng.uniform(-4, 4, count), np.full(count, camera_height), rng.uniform(0, frames + 20, count)],
+            axis=1,
+        )
         outliers = rng.random(count) < outlier_fraction
-        ground[outliers, 1] = camera_height - rng.uniform(0.3, 3.0, outliers.sum())  # obstacles above the road
+        ground[outliers, 1] = camera_height - rng.uniform(
+            0.3, 3.0, outliers.sum()
+        )  # obstacles above the road
         return make_model(pinhole, centers, np.zeros(frames), ground)
 
     return build

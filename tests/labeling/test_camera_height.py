@@ -28,7 +28,11 @@ def test_height_is_scale_free(straight_drive):
     model = straight_drive(camera_height=1.5, outlier_fraction=0.3)
     scale = 0.01
     tiny = SparseModel(
-        **{**model.__dict__, "translations": model.translations * scale, "points_xyz": model.points_xyz * scale}
+        **{
+            **model.__dict__,
+            "translations": model.translations * scale,
+            "points_xyz": model.points_xyz * scale,
+        }
     )
     estimate = estimate_camera_height(tiny, HeightConfig())
     assert estimate.camera_height == pytest.approx(1.5 * scale, rel=0.03)

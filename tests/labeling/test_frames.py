@@ -98,7 +98,10 @@ def test_frames_are_stored_as_jpeg_by_default_png_on_request(tmp_path):
     clip.mkdir()
     rng = np.random.default_rng(0)
     for index in range(25):
-        cv2.imwrite(str(clip / f"{index:06d}.png"), cv2.GaussianBlur(rng.integers(0, 256, (90, 160, 3), dtype=np.uint8), (0, 0), 3))
+        cv2.imwrite(
+            str(clip / f"{index:06d}.png"),
+            cv2.GaussianBlur(rng.integers(0, 256, (90, 160, 3), dtype=np.uint8), (0, 0), 3),
+        )
     sizes, ids = {}, {}
     for image_format in ("jpeg", "png"):
         store = open_store(str(tmp_path / "store"))

@@ -5,7 +5,9 @@ from ghost_tasks import geometry
 from ghost_tasks.camera import Camera, max_valid_radius, project_points
 
 
-def analytic_ribbon(camera: Camera, camera_height: float, half_width: float, z_min: float, z_max: float) -> np.ndarray:
+def analytic_ribbon(
+    camera: Camera, camera_height: float, half_width: float, z_min: float, z_max: float
+) -> np.ndarray:
     """Straight ribbon on the road y = h ahead of a level pinhole camera, row by row."""
     fx, fy = camera.focal_xy
     cx, cy = camera.principal_point
@@ -31,7 +33,9 @@ def straight_track(camera_height: float, z_start: float, z_stop: float, count: i
 def test_known_pose_projects_known_ribbon(pinhole):
     camera_height, half_width = 1.5, 1.125
     track = straight_track(camera_height, 3.0, 40.0)
-    mask = geometry.rasterize_ribbon(np.eye(3), np.zeros(3), track, np.array([0.0, 1.0, 0.0]), half_width, pinhole, 1e-3, 0.15)
+    mask = geometry.rasterize_ribbon(
+        np.eye(3), np.zeros(3), track, np.array([0.0, 1.0, 0.0]), half_width, pinhole, 1e-3, 0.15
+    )
     expected = analytic_ribbon(pinhole, camera_height, half_width, 3.0, 40.0)
     assert expected.any()
     assert geometry.mask_iou(mask, expected) > 0.97
@@ -40,7 +44,9 @@ def test_known_pose_projects_known_ribbon(pinhole):
 def test_ribbon_crossing_behind_the_camera_is_clipped_not_dropped(pinhole):
     camera_height, half_width = 1.5, 1.125
     track = straight_track(camera_height, -10.0, 40.0)
-    mask = geometry.rasterize_ribbon(np.eye(3), np.zeros(3), track, np.array([0.0, 1.0, 0.0]), half_width, pinhole, 1e-3, 0.15)
+    mask = geometry.rasterize_ribbon(
+        np.eye(3), np.zeros(3), track, np.array([0.0, 1.0, 0.0]), half_width, pinhole, 1e-3, 0.15
+    )
     expected = analytic_ribbon(pinhole, camera_height, half_width, 1e-3, 40.0)
     assert mask[-1].any(), "the part in front of the camera reaches the bottom row"
     assert geometry.mask_iou(mask, expected) > 0.97
@@ -50,7 +56,9 @@ def test_camera_pose_moves_the_ribbon(pinhole):
     """The same world ribbon seen from a camera shifted 1 unit left appears right of centre."""
     track = straight_track(1.5, 3.0, 30.0)
     translation = np.array([1.0, 0.0, 0.0])  # camera centre at x = -1
-    mask = geometry.rasterize_ribbon(np.eye(3), translation, track, np.array([0.0, 1.0, 0.0]), 0.5, pinhole, 1e-3, 0.15)
+    mask = geometry.rasterize_ribbon(
+        np.eye(3), translation, track, np.array([0.0, 1.0, 0.0]), 0.5, pinhole, 1e-3, 0.15
+    )
     columns = np.nonzero(mask[-40])[0]
     assert columns.mean() > pinhole.principal_point[0] + 20
 
@@ -64,7 +72,9 @@ def test_barrel_distortion_does_not_fold_far_points_into_the_image():
     assert 0 <= pixels[0, 0] < camera.width or pixels[0, 0] < 0  # the naive projection lands back in range
     assert not valid[0]
     track = np.array([[12.0, 1.5, 2.0], [12.0, 1.5, 4.0]])
-    mask = geometry.rasterize_ribbon(np.eye(3), np.zeros(3), track, np.array([0.0, 1.0, 0.0]), 0.5, camera, 1e-3, 0.1)
+    mask = geometry.rasterize_ribbon(
+        np.eye(3), np.zeros(3), track, np.array([0.0, 1.0, 0.0]), 0.5, camera, 1e-3, 0.1
+    )
     assert not mask[:, : camera.width // 2].any()
 
 
@@ -85,7 +95,9 @@ def test_projection_matches_colmap(model, params):
 
     rng = np.random.default_rng(0)
     points = rng.uniform([-2, -1, 0.5], [2, 1.5, 5], (50, 3))
-    reference = np.asarray(pycolmap.Camera(model=model, width=1242, height=375, params=params).img_from_cam(points))
+    reference = np.asarray(
+        pycolmap.Camera(model=model, width=1242, height=375, params=params).img_from_cam(points)
+    )
     ours, _ = project_points(Camera(model, 1242, 375, tuple(params)), points)
     np.testing.assert_allclose(ours, reference, atol=1e-6)
 

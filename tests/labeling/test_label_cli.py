@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import cv2
@@ -16,11 +15,12 @@ from ghost_tasks.geometry import mask_iou
 
 @pytest.fixture(scope="module")
 def clip(tmp_path_factory) -> Path:
-    from ghost_tasks.synth import SynthConfig
-    from ghost_tasks.synth import write_synthetic_clip
+    from ghost_tasks.synth import SynthConfig, write_synthetic_clip
 
     out = tmp_path_factory.mktemp("clip") / "drive"
-    return write_synthetic_clip(out, SynthConfig(frames=90, width=480, height=270, turn="right", seed=3), progress=False)
+    return write_synthetic_clip(
+        out, SynthConfig(frames=90, width=480, height=270, turn="right", seed=3), progress=False
+    )
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,20 @@ def labeled(clip, tmp_path_factory):
     (bad / "broken.mp4").write_bytes(b"\x00not a video" * 500)
     empty = bad / "empty_folder"
     empty.mkdir()
-    code = main(["label", str(clip / "video.mp4"), str(bad / "broken.mp4"), str(empty), "--store", str(store), "--size", "native", "--threads", "2"])
+    code = main(
+        [
+            "label",
+            str(clip / "video.mp4"),
+            str(bad / "broken.mp4"),
+            str(empty),
+            "--store",
+            str(store),
+            "--size",
+            "native",
+            "--threads",
+            "2",
+        ]
+    )
     return store, code
 
 

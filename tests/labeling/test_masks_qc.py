@@ -1,12 +1,11 @@
 import numpy as np
 import pytest
 
+from ghost_tasks.camera_height import HeightEstimate
 from ghost_tasks.config import LabelConfig, MaskConfig, QcConfig
-from ghost_tasks.frames import Chunk
 from ghost_tasks.labeling import _label_frame
 from ghost_tasks.masks import future_track, render_trajectory_mask
 from ghost_tasks.qc import classify_before_mask, classify_mask
-from ghost_tasks.camera_height import HeightEstimate
 
 from .test_geometry import analytic_ribbon
 
@@ -83,7 +82,9 @@ def test_a_track_that_leaves_the_view_is_null(straight_drive):
     model = straight_drive(frames=60)
     keyframe_of = np.arange(60)
     heights = {0: HeightEstimate(1.5, {}, 0, 0.0, 1.0)}
-    upward = model.__class__(**{**model.__dict__, "translations": model.translations[:, [0, 2, 1]] * np.array([1, -1, 1])})
+    upward = model.__class__(
+        **{**model.__dict__, "translations": model.translations[:, [0, 2, 1]] * np.array([1, -1, 1])}
+    )
     label = _label_frame(0, 100, keyframe_of, (upward,), heights, LabelConfig())
     assert label.status == "null"
     assert label.mask is None

@@ -26,8 +26,15 @@ def test_a_chunk_reports_its_stages_with_its_work_unit(monkeypatch):
     paths = [Path(f"/nowhere/{index:06d}.png") for index in range(30)]
     events = []
     result = labeling.label_chunk(paths, chunk, 30, Path("/nowhere/sfm"), LabelConfig(), events.append)
-    assert [event.stage for event in events] == [Stage.KEYFRAMES, Stage.SFM, Stage.EXTRACT, Stage.EXTRACT,
-                                                Stage.HEIGHT, Stage.MASKS, Stage.DONE]
+    assert [event.stage for event in events] == [
+        Stage.KEYFRAMES,
+        Stage.SFM,
+        Stage.EXTRACT,
+        Stage.EXTRACT,
+        Stage.HEIGHT,
+        Stage.MASKS,
+        Stage.DONE,
+    ]
     assert {event.detail for event in events} == {"chunk 2"}
     assert events[3] == ProgressEvent(Stage.EXTRACT, 30, 30, "chunk 2")
     assert set(result.stage_seconds) == {"keyframes", "sfm", "camera height", "masks"}
@@ -54,9 +61,13 @@ def test_stage_bars_open_one_bar_per_stage_and_unit(monkeypatch):
 
     monkeypatch.setattr(tqdm, "tqdm", FakeBar)
     bars = StageBars("drive.mp4")
-    for event in (ProgressEvent(Stage.FRAMES, 1, 90), ProgressEvent(Stage.FRAMES, 90, 90),
-                  ProgressEvent(Stage.MATCH, 0, 40, "chunk 0"), ProgressEvent(Stage.MATCH, 40, 40, "chunk 0"),
-                  ProgressEvent(Stage.MATCH, 0, 40, "chunk 1")):
+    for event in (
+        ProgressEvent(Stage.FRAMES, 1, 90),
+        ProgressEvent(Stage.FRAMES, 90, 90),
+        ProgressEvent(Stage.MATCH, 0, 40, "chunk 0"),
+        ProgressEvent(Stage.MATCH, 40, 40, "chunk 0"),
+        ProgressEvent(Stage.MATCH, 0, 40, "chunk 1"),
+    ):
         bars(event)
     bars.close()
     assert [(bar.desc, bar.unit, bar.total, bar.n) for bar in opened] == [

@@ -21,9 +21,18 @@ def test_defaults_are_the_config_dataclasses_own():
 
 
 def test_each_setting_lands_where_it_says():
-    changed = {"size": "native", "fps": 5.0, "source_fps": 30.0, "chunk_frames": 200, "frame_format": "png",
-               "mapper": "global", "camera_model": "PINHOLE", "intrinsics": "500,500,320,180", "device": "cpu",
-               "threads": 3}
+    changed = {
+        "size": "native",
+        "fps": 5.0,
+        "source_fps": 30.0,
+        "chunk_frames": 200,
+        "frame_format": "png",
+        "mapper": "global",
+        "camera_model": "PINHOLE",
+        "intrinsics": "500,500,320,180",
+        "device": "cpu",
+        "threads": 3,
+    }
     assert set(changed) == set(SETTINGS_BY_NAME)
     config = label_config(changed)
     for setting in LABEL_SETTINGS:
@@ -56,12 +65,15 @@ def test_bad_values_are_one_line_user_errors(values, message):
     assert "\n" not in str(error.value)
 
 
-@pytest.mark.parametrize("command", [["label", "in.mp4"], ["flow", "dataset"], ["flow", "relabel", "--inbox", "x"]])
+@pytest.mark.parametrize(
+    "command", [["label", "in.mp4"], ["flow", "dataset"], ["flow", "relabel", "--inbox", "x"]]
+)
 def test_label_flags_are_generated_from_the_declaration(command):
     parser = build_parser()
     args = parser.parse_args(command)
     assert {setting.name: getattr(args, setting.name) for setting in LABEL_SETTINGS} == {
-        setting.name: setting.default for setting in LABEL_SETTINGS}
+        setting.name: setting.default for setting in LABEL_SETTINGS
+    }
     subcommand = parser._subparsers._group_actions[0].choices[command[0]]
     if command[0] == "flow":
         subcommand = subcommand._subparsers._group_actions[0].choices[command[1]]

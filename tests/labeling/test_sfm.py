@@ -77,8 +77,12 @@ def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
     with sfm._Watcher(events.append, Stage.EXTRACT, 10, lambda: count[0]):
         silent_call()
     heartbeats = [event.done for event in events[1:-1]]
-    assert events[0] == ProgressEvent(Stage.EXTRACT, 0, 10) and events[-1] == ProgressEvent(Stage.EXTRACT, 10, 10)
-    assert len(heartbeats) >= 3 and heartbeats == sorted(heartbeats)  # reported during the call, never backwards
+    assert events[0] == ProgressEvent(Stage.EXTRACT, 0, 10) and events[-1] == ProgressEvent(
+        Stage.EXTRACT, 10, 10
+    )
+    assert len(heartbeats) >= 3 and heartbeats == sorted(
+        heartbeats
+    )  # reported during the call, never backwards
 
 
 def test_the_watcher_survives_a_locked_or_missing_database(tmp_path, monkeypatch):

@@ -20,10 +20,11 @@ UNIT_FRAMES = 60  # three units on a 170-frame clip
 
 
 def render(out: Path, frames: int, seed: int, turn: str) -> Path:
-    from ghost_tasks.synth import SynthConfig
-    from ghost_tasks.synth import write_synthetic_clip
+    from ghost_tasks.synth import SynthConfig, write_synthetic_clip
 
-    return write_synthetic_clip(out, SynthConfig(frames=frames, width=320, height=180, seed=seed, turn=turn), progress=False)
+    return write_synthetic_clip(
+        out, SynthConfig(frames=frames, width=320, height=180, seed=seed, turn=turn), progress=False
+    )
 
 
 def label(inputs: list[str], store: Path, *flags: str) -> None:
@@ -69,8 +70,12 @@ def test_boundary_frames_keep_their_masks_and_accuracy(units_store):
             assert status == "ok", (frame, status)
         if status != "ok":
             continue
-        mask = cv2.imdecode(np.frombuffer(store.read_mask(video_id, version, frame), np.uint8), cv2.IMREAD_GRAYSCALE)
-        (boundary if near else interior).append(mask_iou(mask, cv2.imread(str(truth_path), cv2.IMREAD_GRAYSCALE)))
+        mask = cv2.imdecode(
+            np.frombuffer(store.read_mask(video_id, version, frame), np.uint8), cv2.IMREAD_GRAYSCALE
+        )
+        (boundary if near else interior).append(
+            mask_iou(mask, cv2.imread(str(truth_path), cv2.IMREAD_GRAYSCALE))
+        )
     assert len(boundary) >= 8 and len(interior) >= 40
     assert np.mean(interior) > 0.85
     assert np.mean(boundary) >= np.mean(interior) - 0.02
@@ -94,9 +99,17 @@ def test_a_cut_in_the_middle_gives_two_models_both_labeled(tmp_path):
     [video_id] = store.videos()
     version = store.latest_version()
     rows = store.labels(version)
-    ok_models = {model for model, status in zip(rows["model_id"].to_pylist(), rows["status"].to_pylist()) if status == "ok"}
+    ok_models = {
+        model
+        for model, status in zip(rows["model_id"].to_pylist(), rows["status"].to_pylist())
+        if status == "ok"
+    }
     assert len(ok_models) == 2  # frames of both halves labeled, each from its own model
-    halves = {frame < 70 for frame, status in zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist()) if status == "ok"}
+    halves = {
+        frame < 70
+        for frame, status in zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist())
+        if status == "ok"
+    }
     assert halves == {True, False}
     heights = store.label_summary(video_id, version)["camera_heights"]
     assert len([value for value in heights.values() if value]) == 2
@@ -105,4 +118,6 @@ def test_a_cut_in_the_middle_gives_two_models_both_labeled(tmp_path):
     assert len(list((out / video_id / "models").iterdir())) == 2
     with open(out / video_id / "frames.csv") as handle:
         exported = list(csv.DictReader(handle))
-    assert len(exported) == 140 and {row["model_id"] for row in exported if row["status"] == "ok"} == {str(m) for m in ok_models}
+    assert len(exported) == 140 and {row["model_id"] for row in exported if row["status"] == "ok"} == {
+        str(m) for m in ok_models
+    }

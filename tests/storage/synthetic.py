@@ -1,6 +1,6 @@
 """Tiny synthetic videos for store tests; also a writer process for crash/concurrency tests.
 
-    python -m tests.storage.synthetic STORE_URI NAME [NAME ...]   # writes each video, then "done"
+python -m tests.storage.synthetic STORE_URI NAME [NAME ...]   # writes each video, then "done"
 """
 
 from __future__ import annotations
@@ -60,7 +60,10 @@ def png(array: np.ndarray) -> bytes:
 
 
 def frame_rows(video: SyntheticVideo, chunk: int) -> list[dict]:
-    return [{"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))} for i in video.frame_indices(chunk)]
+    return [
+        {"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))}
+        for i in video.frame_indices(chunk)
+    ]
 
 
 def label_rows(video: SyntheticVideo, chunk: int) -> list[LabelRow]:
@@ -84,22 +87,37 @@ def label_rows(video: SyntheticVideo, chunk: int) -> list[LabelRow]:
 
 def model_files(chunk: int) -> dict[int, dict[str, bytes]]:
     """Chunk `chunk`'s one SfM model, numbered like the chunk (stored as model_name(chunk, chunk))."""
-    return {chunk: {name: f"{name}:{chunk}".encode() for name in ("cameras.bin", "images.bin", "points3D.bin")}}
+    return {
+        chunk: {name: f"{name}:{chunk}".encode() for name in ("cameras.bin", "images.bin", "points3D.bin")}
+    }
 
 
 def write_video(store, video: SyntheticVideo, version: str = VERSION) -> None:
     """What the labeling pipeline does per video, skipping whatever is already committed."""
     if not store.has_frames(video.video_id):
-        uris = [store.write_frame_chunk(video.video_id, chunk, frame_rows(video, chunk)) for chunk in range(video.chunks)]
-        meta = {"source_name": video.name, "fps": 10.0, "width": video.width, "height": video.height,
-                "num_frames": video.num_frames}
+        uris = [
+            store.write_frame_chunk(video.video_id, chunk, frame_rows(video, chunk))
+            for chunk in range(video.chunks)
+        ]
+        meta = {
+            "source_name": video.name,
+            "fps": 10.0,
+            "width": video.width,
+            "height": video.height,
+            "num_frames": video.num_frames,
+        }
         store.commit_frames(video.video_id, meta, uris)
     if not store.has_labels(video.video_id, version):
         uris = [
-            store.write_label_chunk(video.video_id, version, chunk, label_rows(video, chunk), model_files(chunk))
+            store.write_label_chunk(
+                video.video_id, version, chunk, label_rows(video, chunk), model_files(chunk)
+            )
             for chunk in range(video.chunks)
         ]
-        summary = {"frames": video.num_frames, "ok": sum(video.status(i) == "ok" for i in range(video.num_frames))}
+        summary = {
+            "frames": video.num_frames,
+            "ok": sum(video.status(i) == "ok" for i in range(video.num_frames)),
+        }
         store.commit_labels(video.video_id, version, CONFIG, summary, uris)
 
 

@@ -21,7 +21,10 @@ NAMES = ["crash-a", "crash-b", "crash-c"]
 def start_writer(uri: str, names: list[str], env: dict | None = None) -> subprocess.Popen:
     process = subprocess.Popen(
         [sys.executable, "-m", "tests.storage.synthetic", uri, *names],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=subprocess_env(env),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=subprocess_env(env),
     )
     assert process.stdout.readline().strip() == "ready", process.stderr.read()
     return process

@@ -51,12 +51,15 @@ def test_dataloader_with_two_workers(labelled):
     store, videos = labelled
     dataset = store.torch_dataset()
     assert pickle.loads(pickle.dumps(dataset))._store is None, "workers must open their own store"
-    loader = torch.utils.data.DataLoader(dataset, batch_size=4, shuffle=True, num_workers=2,
-                                         generator=torch.Generator().manual_seed(0))
+    loader = torch.utils.data.DataLoader(
+        dataset, batch_size=4, shuffle=True, num_workers=2, generator=torch.Generator().manual_seed(0)
+    )
     seen = []
     for images, masks, meta in loader:
         assert images.shape[1:] == (12, 16, 3) and masks.shape[1:] == (12, 16)
-        for image, mask, video_id, frame_index in zip(images, masks, meta["video_id"], meta["frame_index"].tolist()):
+        for image, mask, video_id, frame_index in zip(
+            images, masks, meta["video_id"], meta["frame_index"].tolist()
+        ):
             np.testing.assert_array_equal(image.numpy(), videos[video_id].image(frame_index))
             np.testing.assert_array_equal(mask.numpy(), videos[video_id].mask(frame_index))
             seen.append((video_id, frame_index))

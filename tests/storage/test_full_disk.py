@@ -14,8 +14,8 @@ import pytest
 
 import storage
 from ghost_tasks.errors import StorageFull
-from storage.names import TEMP_TAG
 from storage.maintenance import gc, info, verify
+from storage.names import TEMP_TAG
 from tests.storage.synthetic import VERSION, SyntheticVideo, write_video
 
 # 320x240 random frames: ~230 KB each as PNG, so a 1 MiB disk fills within the first chunk.
@@ -26,7 +26,9 @@ VIDEO = SyntheticVideo("full-disk", chunks=3, frames_per_chunk=5, height=240, wi
 def small_disk(tmp_path):
     mount_point = tmp_path / "disk"
     mount_point.mkdir()
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount_point)], capture_output=True, text=True)
+    done = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mount_point)], capture_output=True, text=True
+    )
     assert done.returncode == 0, f"cannot mount a small tmpfs (the test needs root, as CI has): {done.stderr}"
     yield mount_point
     subprocess.run(["umount", "-l", str(mount_point)], check=False)
@@ -38,10 +40,14 @@ def grow(mount_point: Path, size: str) -> None:
 
 def test_a_full_store_disk_says_where_and_how_much_and_a_rerun_completes(small_disk):
     store = storage.open_store(str(small_disk / "store"))
-    with pytest.raises(StorageFull, match=rf"no space left on the disk of {small_disk}.*needs [0-9,]+ bytes, [0-9,]+ free"):
+    with pytest.raises(
+        StorageFull, match=rf"no space left on the disk of {small_disk}.*needs [0-9,]+ bytes, [0-9,]+ free"
+    ):
         write_video(store, VIDEO)
     assert verify(store) == []
-    assert not [entry.path for entry in store.backend.list_files() if TEMP_TAG in entry.path]  # no half-written file
+    assert not [
+        entry.path for entry in store.backend.list_files() if TEMP_TAG in entry.path
+    ]  # no half-written file
     assert store.videos() == []  # nothing committed
 
     grow(small_disk, "64m")
@@ -71,6 +77,8 @@ def test_a_full_scratch_disk_is_refused_before_sfm(small_disk, tmp_path, monkeyp
     monkeypatch.setattr(tempfile, "tempdir", str(small_disk))
     calls = []
     monkeypatch.setattr(pipeline, "label_chunk", lambda *args, **kwargs: calls.append(args))
-    with pytest.raises(StorageFull, match=rf"no space left for scratch in {small_disk}: unit 0 .* needs about [0-9,]+ bytes"):
+    with pytest.raises(
+        StorageFull, match=rf"no space left for scratch in {small_disk}: unit 0 .* needs about [0-9,]+ bytes"
+    ):
         pipeline.label_video_chunk(store_uri, ingest.video_id, ingest.chunks[0], ingest.num_frames, config)
     assert calls == [] and list(small_disk.iterdir()) == []  # refused before any scratch was written

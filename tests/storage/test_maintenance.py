@@ -9,8 +9,8 @@ import pytest
 
 import storage
 from ghost_cli import main as ghost
-from storage.schema import LabelRow
 from storage.maintenance import gc, info, verify
+from storage.schema import LabelRow
 from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, label_rows, png, write_video
 
 
@@ -51,8 +51,9 @@ def test_gc_removes_orphans_and_temps_only(tmp_path):
     before = sorted(p for p in root.rglob("*") if p.is_file())
     video = SyntheticVideo("crashed")
     orphan_frames = store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))
-    orphan_labels = store.write_label_chunk(SyntheticVideo("a").video_id, VERSION, 7, label_rows(video, 0),
-                                            {7: {"cameras.bin": b"x"}})
+    orphan_labels = store.write_label_chunk(
+        SyntheticVideo("a").video_id, VERSION, 7, label_rows(video, 0), {7: {"cameras.bin": b"x"}}
+    )
     temp = root / "manifests" / "frames" / f"{video.video_id}.json.tmp-123-abcd"
     temp.write_bytes(b"{half")
     assert gc(store) == [], "young files may belong to a live writer"
@@ -96,10 +97,7 @@ def test_info_yield_counts_only_frames_with_a_future(tmp_path):
     rows = [{"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))} for i in range(5)]
     store.commit_frames(video_id, {"num_frames": 5}, [store.write_frame_chunk(video_id, 0, rows)])
     statuses = ["ok", "ok", "null", "no_future", "no_future"]
-    labels = [
-        LabelRow(frame_index=i, timestamp_s=i / 10, status=status)
-        for i, status in enumerate(statuses)
-    ]
+    labels = [LabelRow(frame_index=i, timestamp_s=i / 10, status=status) for i, status in enumerate(statuses)]
     shard = store.write_label_chunk(video_id, VERSION, 0, labels, {})
     store.commit_labels(video_id, VERSION, {}, {}, [shard])
     (version,) = info(store)["label_versions"]

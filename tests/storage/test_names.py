@@ -42,10 +42,14 @@ def test_video_id_is_path_safe(name):
 
 
 def test_video_id_is_stable_and_content_addressed():
-    assert storage.video_id_from_digest(DIGEST, "Drive 1.mp4") == storage.video_id_from_digest(DIGEST.upper(), "Drive 1.mp4")
+    assert storage.video_id_from_digest(DIGEST, "Drive 1.mp4") == storage.video_id_from_digest(
+        DIGEST.upper(), "Drive 1.mp4"
+    )
     assert storage.video_id_from_digest(DIGEST, "Drive 1.mp4") == "drive-1-" + DIGEST[:16]
     other = hashlib.sha256(b"other content").hexdigest()
-    assert storage.video_id_from_digest(other, "Drive 1.mp4") != storage.video_id_from_digest(DIGEST, "Drive 1.mp4")
+    assert storage.video_id_from_digest(other, "Drive 1.mp4") != storage.video_id_from_digest(
+        DIGEST, "Drive 1.mp4"
+    )
 
 
 @pytest.mark.parametrize("digest", ["", "xyz", DIGEST[:40], DIGEST + "0", "g" * 64])
@@ -54,7 +58,9 @@ def test_bad_digest_is_refused(digest):
         storage.video_id_from_digest(digest, "x")
 
 
-@pytest.mark.parametrize("video_id", ["../x", "a/b", "/abs", "..", ".", "", "A", "x.y", "x\\y", "é", "-lead", "a" * 65])
+@pytest.mark.parametrize(
+    "video_id", ["../x", "a/b", "/abs", "..", ".", "", "A", "x.y", "x\\y", "é", "-lead", "a" * 65]
+)
 def test_store_refuses_unsafe_ids(tmp_path, video_id):
     store = storage.open_store(tmp_path / "store")
     rows = frame_rows(SyntheticVideo("x", chunks=1), 0)
@@ -70,8 +76,14 @@ def test_commit_refuses_foreign_chunk_uris(tmp_path):
     a, b = SyntheticVideo("a", chunks=1), SyntheticVideo("b", chunks=1)
     a_uri = store.write_frame_chunk(a.video_id, 0, frame_rows(a, 0))
     outside = tmp_path / "outside.parquet"
-    outside.write_bytes(open(a_uri[len("file://"):], "rb").read())
-    for bad in (str(outside), f"file://{outside}", "frames/../../outside.parquet", "/etc/passwd", "s3://bucket/x.parquet"):
+    outside.write_bytes(open(a_uri[len("file://") :], "rb").read())
+    for bad in (
+        str(outside),
+        f"file://{outside}",
+        "frames/../../outside.parquet",
+        "/etc/passwd",
+        "s3://bucket/x.parquet",
+    ):
         with pytest.raises(InputError, match="not a staged shard"):
             store.commit_frames(a.video_id, {}, [bad])
     with pytest.raises(InputError, match="not a staged shard"):
@@ -88,5 +100,6 @@ def test_bad_label_version_and_chunk_index(tmp_path):
         with pytest.raises(InputError):
             store.write_frame_chunk(video.video_id, chunk, frame_rows(video, 0))
     with pytest.raises(InputError, match="invalid model"):
-        store.write_label_chunk(video.video_id, "v1", 0, [LabelRow(0, 0.0, "ok")],
-                                {"../m": {"cameras.bin": b""}})
+        store.write_label_chunk(
+            video.video_id, "v1", 0, [LabelRow(0, 0.0, "ok")], {"../m": {"cameras.bin": b""}}
+        )

@@ -24,7 +24,10 @@ def decode(data: bytes, flags=cv2.IMREAD_UNCHANGED) -> np.ndarray:
 def test_frames_round_trip(store):
     video = SyntheticVideo("drive one.mp4")
     assert not store.has_frames(video.video_id)
-    uris = [store.write_frame_chunk(video.video_id, chunk, frame_rows(video, chunk)) for chunk in range(video.chunks)]
+    uris = [
+        store.write_frame_chunk(video.video_id, chunk, frame_rows(video, chunk))
+        for chunk in range(video.chunks)
+    ]
     assert not store.has_frames(video.video_id), "staged shards must stay invisible until commit"
     assert store.videos() == []
     manifest_uri = store.commit_frames(video.video_id, {"fps": 10.0, "source_name": video.name}, uris)
@@ -49,7 +52,9 @@ def test_frames_round_trip(store):
 def test_commit_is_idempotent_and_reopen_sees_it(store, store_uri):
     video = SyntheticVideo("again")
     write_video(store, video)
-    first = store.commit_frames(video.video_id, {"fps": 1}, [store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))])
+    first = store.commit_frames(
+        video.video_id, {"fps": 1}, [store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))]
+    )
     reopened = storage.open_store(store_uri)
     assert first == reopened.uri + f"/manifests/frames/{video.video_id}.json"
     assert reopened.frames(video.video_id).num_rows == video.num_frames, "the first commit wins"
@@ -65,7 +70,15 @@ def test_labels_round_trip(store, tmp_path):
     assert store.label_config(VERSION) == CONFIG
 
     table = store.labels()
-    assert table.column_names[:7] == ["video_id", "frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id"]
+    assert table.column_names[:7] == [
+        "video_id",
+        "frame_index",
+        "timestamp_s",
+        "status",
+        "reason",
+        "camera_height",
+        "model_id",
+    ]
     assert table.num_rows == sum(video.num_frames for video in videos)
     video = videos[0]
     rows = [row for row in table.to_pylist() if row["video_id"] == video.video_id]
@@ -85,7 +98,14 @@ def test_labels_round_trip(store, tmp_path):
     assert masks == [f"{i:06d}.png" for i in range(video.num_frames) if video.status(i) == "ok"]
     with open(out / video.video_id / "frames.csv") as handle:
         exported = list(csv.DictReader(handle))
-    assert list(exported[0]) == ["frame_index", "timestamp_s", "status", "reason", "camera_height", "model_id"]
+    assert list(exported[0]) == [
+        "frame_index",
+        "timestamp_s",
+        "status",
+        "reason",
+        "camera_height",
+        "model_id",
+    ]
     assert len(exported) == video.num_frames and exported[3]["camera_height"] == ""
     model_dir = out / video.video_id / "models" / model_name(2, 2)
     assert (model_dir / "points3D.bin").read_bytes() == b"points3D.bin:2"

@@ -19,8 +19,13 @@ def test_put_once_is_enforced_by_the_server(s3_endpoint):
     assert store.backend.get("manifests/x.json") == b"first"
     import boto3
 
-    client = boto3.client("s3", endpoint_url=s3_endpoint, region_name="us-east-1",
-                          aws_access_key_id="testing", aws_secret_access_key="testing")
+    client = boto3.client(
+        "s3",
+        endpoint_url=s3_endpoint,
+        region_name="us-east-1",
+        aws_access_key_id="testing",
+        aws_secret_access_key="testing",
+    )
     try:
         client.put_object(Bucket=BUCKET, Key="put-once/manifests/x.json", Body=b"third", IfNoneMatch="*")
         raise AssertionError("server accepted a second create-once PUT")
@@ -70,9 +75,15 @@ def _commit_after_barrier(uri: str, options: dict, writer: int, barrier, results
     store = storage.open_store(uri, options)
     video = SyntheticVideo("barrier", chunks=2)
     frames = [store.write_frame_chunk(video.video_id, c, frame_rows(video, c)) for c in range(2)]
-    labels = [store.write_label_chunk(video.video_id, VERSION, c,
-                                      [replace(row, extra={"writer": writer}) for row in label_rows(video, c)])
-              for c in range(2)]
+    labels = [
+        store.write_label_chunk(
+            video.video_id,
+            VERSION,
+            c,
+            [replace(row, extra={"writer": writer}) for row in label_rows(video, c)],
+        )
+        for c in range(2)
+    ]
     barrier.wait(timeout=60)
     store.commit_frames(video.video_id, {"writer": writer}, frames)
     store.commit_labels(video.video_id, VERSION, {"writer": "any"}, {"writer": writer}, labels)
@@ -86,7 +97,10 @@ def test_two_processes_racing_one_commit_exactly_one_wins(s3_endpoint):
     context = multiprocessing.get_context("spawn")
     uri, options = f"s3://{BUCKET}/barrier/store", s3_options(s3_endpoint)
     barrier, results = context.Barrier(2), context.Queue()
-    writers = [context.Process(target=_commit_after_barrier, args=(uri, options, writer, barrier, results)) for writer in (1, 2)]
+    writers = [
+        context.Process(target=_commit_after_barrier, args=(uri, options, writer, barrier, results))
+        for writer in (1, 2)
+    ]
     for process in writers:
         process.start()
     reports = dict(results.get(timeout=120) for _ in writers)
@@ -100,7 +114,9 @@ def test_two_processes_racing_one_commit_exactly_one_wins(s3_endpoint):
     assert reports[winner] == [] and len(reports[loser]) == 2  # the loser logged both lost creates
     rows = reader.label_rows(video.video_id, VERSION)
     assert rows["frame_index"].to_pylist() == list(range(video.num_frames))
-    assert {json.loads(extra)["writer"] for extra in rows["extra"].to_pylist()} == {winner}  # whole, never mixed
+    assert {json.loads(extra)["writer"] for extra in rows["extra"].to_pylist()} == {
+        winner
+    }  # whole, never mixed
     assert verify(reader) == []
 
 
@@ -117,4 +133,6 @@ def test_injected_s3_faults_are_retried_and_nothing_is_lost(s3_endpoint):
     assert all(count > 0 for count in proxy.injected.values()), proxy.injected
     reader = storage.open_store(f"s3://{BUCKET}/flaky/store", s3_options(s3_endpoint))
     assert verify(reader) == []
-    assert reader.labels(VERSION)["frame_index"].to_pylist() == [i for video in videos for i in range(video.num_frames)]
+    assert reader.labels(VERSION)["frame_index"].to_pylist() == [
+        i for video in videos for i in range(video.num_frames)
+    ]

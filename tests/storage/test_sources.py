@@ -58,4 +58,6 @@ def test_inbox_on_s3(s3_env):
     s3 = boto3.client("s3", endpoint_url=s3_env["AWS_ENDPOINT_URL"])
     for name in ("a.mp4", "b.mp4", "notes.txt"):
         s3.put_object(Bucket=BUCKET, Key=f"{prefix}/{name}", Body=b"x")
-    assert list_inbox(f"s3://{BUCKET}/{prefix}/*.mp4") == [f"s3://{BUCKET}/{prefix}/{name}" for name in ("a.mp4", "b.mp4")]
+    assert list_inbox(f"s3://{BUCKET}/{prefix}/*.mp4") == [
+        f"s3://{BUCKET}/{prefix}/{name}" for name in ("a.mp4", "b.mp4")
+    ]

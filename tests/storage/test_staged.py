@@ -18,11 +18,13 @@ META = {"bounds": BOUNDS, "outcome": {"counts": {"ok": 4}, "camera_model": "PINH
 
 
 def stage(store, chunk: int = 1, meta: dict | None = META) -> str:
-    return store.write_label_chunk(VIDEO.video_id, VERSION, chunk, label_rows(VIDEO, chunk), model_files(chunk), meta)
+    return store.write_label_chunk(
+        VIDEO.video_id, VERSION, chunk, label_rows(VIDEO, chunk), model_files(chunk), meta
+    )
 
 
 def local_path(uri: str) -> str:
-    return uri[len("file://"):]
+    return uri[len("file://") :]
 
 
 @pytest.mark.parametrize("kind", ["local", "memory"])

@@ -25,4 +25,6 @@ def synthetic_frame(index: int, seed: int, size: tuple[int, int] = FRAME_SIZE):
 @pytest.fixture(scope="session")
 def store_uri(tmp_path_factory) -> str:
     """Two 6-frame videos: enough for a split by video and a few batches."""
-    return write_synthetic_store(str(tmp_path_factory.mktemp("store")), {"clip-a": 6, "clip-b": 6}, FRAME_SIZE, LABEL_VERSION)
+    return write_synthetic_store(
+        str(tmp_path_factory.mktemp("store")), {"clip-a": 6, "clip-b": 6}, FRAME_SIZE, LABEL_VERSION
+    )

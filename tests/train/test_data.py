@@ -67,7 +67,9 @@ def test_resized_samples_are_uint8_chw_with_soft_mask_edges():
 def test_model_input_is_imagenet_normalised_and_jitter_keeps_range():
     images = torch.full((2, 3, 4, 4), 255, dtype=torch.uint8)
     x = to_model_input(images, torch.device("cpu"))
-    torch.testing.assert_close(x[0, :, 0, 0], (1 - torch.tensor((0.485, 0.456, 0.406))) / torch.tensor((0.229, 0.224, 0.225)))
+    torch.testing.assert_close(
+        x[0, :, 0, 0], (1 - torch.tensor((0.485, 0.456, 0.406))) / torch.tensor((0.229, 0.224, 0.225))
+    )
     torch.manual_seed(0)
     jittered = photometric_jitter(torch.rand(4, 3, 8, 8), 0.2)
     assert jittered.min() >= 0 and jittered.max() <= 1

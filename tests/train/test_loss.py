@@ -52,7 +52,9 @@ def test_no_log_one_minus_sigmoid_term():
     # With BCE a confident false positive would cost ~x; here the background pull stays <= eps.
     g = per_pixel_grad(torch.tensor([8.0]), torch.tensor([0.0]))
     assert 0 < g.item() <= CONFIG.eps
-    assert asymmetric_loss(torch.tensor([8.0]), torch.tensor([0.0])).item() == pytest.approx(CONFIG.offset, abs=1e-3)
+    assert asymmetric_loss(torch.tensor([8.0]), torch.tensor([0.0])).item() == pytest.approx(
+        CONFIG.offset, abs=1e-3
+    )
 
 
 def test_clip_stops_gradient_and_bounds_loss():

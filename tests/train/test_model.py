@@ -1,4 +1,4 @@
-"""Architectures and offline ImageNet weights: found in a file or a cache this test writes, never downloaded."""
+"""Architectures and offline ImageNet weights: from a file or a cache this test writes, never downloaded."""
 
 from __future__ import annotations
 
@@ -106,8 +106,12 @@ def test_an_architecture_is_one_registry_entry(empty_caches, monkeypatch):
     from ghost_tasks.train.loop import _check_config
     from ghost_tasks.train.model import ARCHITECTURES, Architecture
 
-    monkeypatch.setitem(ARCHITECTURES, "unet-resnet18", Architecture("unet", lambda config: "resnet18", 32, "test"))
-    args = build_parser().parse_args(["train", "--store", "memory://s", "--run-dir", "r", "--arch", "unet-resnet18"])
+    monkeypatch.setitem(
+        ARCHITECTURES, "unet-resnet18", Architecture("unet", lambda config: "resnet18", 32, "test")
+    )
+    args = build_parser().parse_args(
+        ["train", "--store", "memory://s", "--run-dir", "r", "--arch", "unet-resnet18"]
+    )
     assert args.arch == "unet-resnet18"
     config = ModelConfig(arch="unet-resnet18", pretrained=False)
     _check_config(TrainConfig(store="memory://s", run_dir="r", model=config))

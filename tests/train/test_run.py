@@ -85,10 +85,27 @@ def test_resume_continues_the_epoch_count(trained, tmp_path):
 def test_finetune_from_init_checkpoint(trained, tmp_path):
     config, result = trained
     # workers=1 also covers the loader-process path (store opened lazily per worker).
-    finetuned = train(tiny_config(config.store, tmp_path / "ft", init=result.best_checkpoint, epochs=1, max_steps=1, lr=1e-5, workers=1))
+    finetuned = train(
+        tiny_config(
+            config.store,
+            tmp_path / "ft",
+            init=result.best_checkpoint,
+            epochs=1,
+            max_steps=1,
+            lr=1e-5,
+            workers=1,
+        )
+    )
     assert read_metrics(Path(finetuned.run_dir))[0]["epoch"] == 1
     with pytest.raises(InputError, match="segformer"):
-        train(tiny_config(config.store, tmp_path / "ft2", init=result.best_checkpoint, model=ModelConfig(arch="segformer", pretrained=False)))
+        train(
+            tiny_config(
+                config.store,
+                tmp_path / "ft2",
+                init=result.best_checkpoint,
+                model=ModelConfig(arch="segformer", pretrained=False),
+            )
+        )
 
 
 def test_finetune_starts_from_the_init_weights(trained, tmp_path, monkeypatch):
@@ -106,8 +123,11 @@ def test_finetune_starts_from_the_init_weights(trained, tmp_path, monkeypatch):
         return real_step(model, *args, **kwargs)
 
     monkeypatch.setattr(loop, "train_step", first_step_spy)
-    train(tiny_config(config.store, tmp_path / "ft", init=result.best_checkpoint, epochs=1, max_steps=1,
-                      lr=1e-5))
+    train(
+        tiny_config(
+            config.store, tmp_path / "ft", init=result.best_checkpoint, epochs=1, max_steps=1, lr=1e-5
+        )
+    )
     assert seen and set(seen[0]) == set(init)
     assert all(torch.equal(seen[0][name], init[name]) for name in init)
     # The check can tell: a model built from scratch differs from the checkpoint.
@@ -124,7 +144,22 @@ def test_predict_probabilities_and_pngs(trained, tmp_path):
 
     source = tmp_path / "frame.jpg"
     cv2.imwrite(str(source), image[..., ::-1])
-    assert ghost(["predict", str(source), "--checkpoint", result.best_checkpoint, "--out", str(tmp_path / "out"), "--overlay", "--device", "cpu"]) == 0
+    assert (
+        ghost(
+            [
+                "predict",
+                str(source),
+                "--checkpoint",
+                result.best_checkpoint,
+                "--out",
+                str(tmp_path / "out"),
+                "--overlay",
+                "--device",
+                "cpu",
+            ]
+        )
+        == 0
+    )
     png = cv2.imread(str(tmp_path / "out" / "frame.png"), cv2.IMREAD_UNCHANGED)
     assert png.dtype == np.uint8 and png.shape == (150, 300)
     assert png.max() > png.min()  # not a constant mask
@@ -140,7 +175,21 @@ def test_predict_probabilities_and_pngs(trained, tmp_path):
     for name in ("b.png", "a.jpg"):
         cv2.imwrite(str(folder / name), image[..., ::-1])
     (folder / "notes.txt").write_text("ignored")
-    assert ghost(["predict", str(folder), "--checkpoint", result.best_checkpoint, "--out", str(tmp_path / "fout"), "--device", "cpu"]) == 0
+    assert (
+        ghost(
+            [
+                "predict",
+                str(folder),
+                "--checkpoint",
+                result.best_checkpoint,
+                "--out",
+                str(tmp_path / "fout"),
+                "--device",
+                "cpu",
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in (tmp_path / "fout").iterdir()) == ["a.png", "b.png"]
 
 
@@ -151,8 +200,27 @@ def test_predict_video_in_video_out(trained, tmp_path):
     for i in range(3):
         writer.write(synthetic_frame(i, 0)[0][..., ::-1].copy())
     writer.release()
-    assert ghost(["predict", str(video), "--checkpoint", result.last_checkpoint, "--out", str(tmp_path / "out"), "--overlay", "--device", "cpu"]) == 0
-    assert sorted(p.name for p in (tmp_path / "out" / "clip").iterdir()) == ["000000.png", "000001.png", "000002.png"]
+    assert (
+        ghost(
+            [
+                "predict",
+                str(video),
+                "--checkpoint",
+                result.last_checkpoint,
+                "--out",
+                str(tmp_path / "out"),
+                "--overlay",
+                "--device",
+                "cpu",
+            ]
+        )
+        == 0
+    )
+    assert sorted(p.name for p in (tmp_path / "out" / "clip").iterdir()) == [
+        "000000.png",
+        "000001.png",
+        "000002.png",
+    ]
     capture = cv2.VideoCapture(str(tmp_path / "out" / "clip.overlay.mp4"))
     assert capture.isOpened() and int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
     capture.release()
@@ -184,6 +252,15 @@ def test_statuses_reach_the_training_data(tmp_path):
     from tests.evaluate.conftest import write_straight_store
 
     store = write_straight_store(str(tmp_path / "store"), tmp_path / "colmap", with_model=False)
-    run = train(tiny_config(store, tmp_path / "run", statuses=("ok", "null"), size=(160, 96), batch_size=11,
-                            epochs=1, max_steps=1))
+    run = train(
+        tiny_config(
+            store,
+            tmp_path / "run",
+            statuses=("ok", "null"),
+            size=(160, 96),
+            batch_size=11,
+            epochs=1,
+            max_steps=1,
+        )
+    )
     assert run.metrics["train_images"] == 11
