@@ -123,33 +123,55 @@ def bench_kitti(frame_count: int, modes: list[str], sfm_overrides: dict) -> dict
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class CaseWithTruth:
+    """A clip as image files (what `ghost label` sees) with its true poses, camera and height."""
+
+    frames_dir: Path
+    frame_count: int
+    rotations: np.ndarray  # (N, 3, 3) true world -> camera
+    translations: np.ndarray  # (N, 3)
+    camera: Camera  # true intrinsics
+    camera_height: float  # true height, metres
+
+
+def synthetic_case(scratch: Path, synth_config) -> CaseWithTruth:
+    """Render `synth_config` (a SynthConfig) under `scratch` and decode its video to PNG frames.
+
+    Frames come from the mp4, not the renderer, so the labels see the codec's artefacts."""
+    from ghost_tasks.synth import write_synthetic_clip
+
+    clip_dir = write_synthetic_clip(scratch / "clip", synth_config, progress=False)
+    truth = json.loads((clip_dir / "truth.json").read_text())
+    rotations, translations = kitti_poses(clip_dir / "poses.txt")
+    camera = Camera(truth["camera"]["model"], truth["width"], truth["height"],
+                    tuple(truth["camera"]["params"]))
+    frames_dir = scratch / "frames"
+    frames_dir.mkdir()
+    capture = cv2.VideoCapture(str(clip_dir / "video.mp4"))
+    index = 0
+    while True:
+        ok, image = capture.read()
+        if not ok:
+            break
+        cv2.imwrite(str(frames_dir / f"{index:06d}.png"), image)
+        index += 1
+    return CaseWithTruth(frames_dir, index, rotations, translations, camera, float(truth["camera_height"]))
+
+
 def bench_synthetic(sfm_overrides: dict, size: str, clips: list[str]) -> dict:
     from ghost_tasks.synth import SynthConfig
-    from ghost_tasks.synth import write_synthetic_clip
 
     out = {}
     width, height = (int(value) for value in size.split("x"))
     for name in clips:
         settings = SYNTH_CLIPS[name]
         with tempfile.TemporaryDirectory() as scratch:
-            clip_dir = Path(scratch) / name
-            write_synthetic_clip(clip_dir, SynthConfig(width=width, height=height, **settings), progress=False)
-            truth = json.loads((clip_dir / "truth.json").read_text())
-            rotations, translations = kitti_poses(clip_dir / "poses.txt")
-            camera = Camera(truth["camera"]["model"], truth["width"], truth["height"], tuple(truth["camera"]["params"]))
-            frames_dir = Path(scratch) / "frames"
-            frames_dir.mkdir()
-            capture = cv2.VideoCapture(str(clip_dir / "video.mp4"))
-            index = 0
-            while True:
-                ok, image = capture.read()
-                if not ok:
-                    break
-                cv2.imwrite(str(frames_dir / f"{index:06d}.png"), image)
-                index += 1
+            case = synthetic_case(Path(scratch), SynthConfig(width=width, height=height, **settings))
             config = LabelConfig(sfm=SfmConfig(**sfm_overrides))
-            result, seconds = run_folder(frames_dir, index, config)
-            out[name] = score(result, rotations, translations, camera, truth["camera_height"], config.horizon_frames)
+            result, seconds = run_folder(case.frames_dir, case.frame_count, config)
+            out[name] = score(result, case.rotations, case.translations, case.camera, case.camera_height,
+                              config.horizon_frames)
             out[name]["seconds"] = seconds
             print(f"synthetic {name:16s} IoU {out[name]['mean_iou']:.3f} (p10 {out[name]['p10_iou']:.3f}) "
                   f"yield {out[name]['yield']:.1%} (visible path {out[name]['yield_visible']:.1%}) height err {out[name]['height_relative_error']} {seconds:.0f}s", flush=True)

@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         ("--frames", "N", int, defaults.frames, "number of frames"),
         ("--fps", "FPS", float, defaults.fps, "frame rate"),
         ("--size", "WxH", str, f"{defaults.width}x{defaults.height}", "image size WxH"),
-        ("--camera-height", "M", float, defaults.camera_height, "camera height above the ground, 1.0-2.2 m"),
+        ("--camera-height", "M", float, defaults.camera_height, "camera height above the ground, 0.8-2.5 m"),
         ("--fov", "DEG", float, defaults.fov_deg, "horizontal field of view, degrees"),
         ("--pitch", "DEG", float, defaults.pitch_deg, "constant nose-down pitch, degrees"),
         ("--speed", "M_S", float, defaults.speed, "cruise speed, m/s"),

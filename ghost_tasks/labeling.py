@@ -95,12 +95,29 @@ def label_chunk(
     report(Stage.HEIGHT)
     heights = {model.model_id: estimate_camera_height(model, config.height) for model in sfm.models}
     report(Stage.MASKS)
-    labels = tuple(
-        _label_frame(frame_index, num_video_frames, keyframe_of, sfm.models, heights, config)
-        for frame_index in range(chunk.own_start, chunk.own_stop)
-    )
+    labels = label_frames(range(chunk.own_start, chunk.own_stop), num_video_frames, keyframe_of, sfm.models,
+                          heights, config)
     report(Stage.DONE)
     return ChunkLabels(chunk, labels, sfm, heights, keyframe_local, stage_seconds)
+
+
+def label_frames(
+    frame_indices: range,
+    num_video_frames: int,
+    keyframe_of: np.ndarray,
+    models: tuple[SparseModel, ...],
+    heights: dict[int, HeightEstimate],
+    config: LabelConfig,
+) -> tuple[FrameLabel, ...]:
+    """Masks and QC alone, from given models and heights: one label per frame of `frame_indices`.
+
+    `label_chunk` calls it with what SfM and the height step found; the accuracy sweep
+    (benchmarks/label_sweep.py) calls it with true heights or true poses substituted, to measure
+    how much of the error each step owns (issue 14). `keyframe_of` covers the whole video."""
+    return tuple(
+        _label_frame(frame_index, num_video_frames, keyframe_of, models, heights, config)
+        for frame_index in frame_indices
+    )
 
 
 def _label_frame(

@@ -62,7 +62,9 @@ class SynthConfig:
     fps: float = 10.0  # the paper samples video at 10 fps (50 frames = 5 s horizon)
     width: int = 640  # image width (px)
     height: int = 360  # image height (px)
-    camera_height: float = 1.5  # metres above the ground; dashcams sit at 1.0-2.2 m (KITTI: 1.65)
+    # Metres above the ground; dashcams sit at 1.0-2.2 m (KITTI: 1.65), a low sports car's at
+    # ~0.8 m and a van's or truck's at ~2.5 m: the range issue 14's accuracy sweep covers.
+    camera_height: float = 1.5
     fov_deg: float = 90.0  # horizontal field of view of the undistorted pinhole
     pitch_deg: float = 0.0  # constant downward tilt of the optical axis (positive: nose down)
     distortion: float = 0.0  # SIMPLE_RADIAL k (x_d = x (1 + k r^2)); 0 gives a PINHOLE camera
@@ -93,8 +95,8 @@ class SynthConfig:
                 f"--size must be even and at least 32x32, got {self.width}x{self.height}",
             ),
             (
-                1.0 <= self.camera_height <= 2.2,
-                f"--camera-height must be within 1.0-2.2 m, got {self.camera_height}",
+                0.8 <= self.camera_height <= 2.5,
+                f"--camera-height must be within 0.8-2.5 m, got {self.camera_height}",
             ),
             (20.0 <= self.fov_deg <= 150.0, f"--fov must be within 20-150 degrees, got {self.fov_deg}"),
             (abs(self.pitch_deg) <= 10.0, f"--pitch must be within +-10 degrees, got {self.pitch_deg}"),

@@ -1,0 +1,280 @@
+"""Labeling accuracy off the tuning set (issue 14): a synthetic sweep, real checks and a diagnosis.
+
+The synthetic clips vary one factor at a time around a middle clip (FOV 90 deg, 1.5 m, 8 m/s,
+pinhole, left turn): field of view, camera height, speed, lens distortion, turns with a stop,
+plus the known hard case of issue 14 (FOV 53 deg, 1.0 m, 6 m/s). Real: KITTI-03 frames 0-299
+(the tuning set: every default was chosen on it) and kitti_forward_straight (never tuned on;
+51 frames, so only frame 0 has a 5 s future).
+
+Each case is scored with `label_accuracy.score`, plus the focal chosen vs the true one and the
+trajectory error after similarity alignment. Two cheap diagnoses run on every case, by
+re-drawing the same labels with one source of error removed (`labeling.label_frames`):
+- true_height: the estimated poses and camera, the height replaced by the true one in the
+  model's units (true height / the model's similarity scale to the true trajectory);
+- truth_poses: true poses, camera and height through the labels' drawing and QC: the ceiling
+  that drawing (the current camera's down axis) and QC leave.
+The `--diagnose` worst cases are labeled again with the true intrinsics fixed (true_K) and
+true_K + true height. Prints a table; writes benchmarks/results/label_sweep.json after every
+case, so a stopped run keeps what it measured.
+
+    .venv/bin/python benchmarks/label_sweep.py                     # everything (~25 min, 2 cores)
+    .venv/bin/python benchmarks/label_sweep.py --clips fov45,hard --real "" --frames 60  # smoke
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import json
+import logging
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+from common import KITTI_K
+from label_accuracy import (
+    KITTI,
+    KITTI_HEIGHT,
+    RESULTS,
+    CaseWithTruth,
+    kitti_poses,
+    run_folder,
+    score,
+    synthetic_case,
+)
+
+from ghost_tasks import geometry
+from ghost_tasks.camera import Camera
+from ghost_tasks.camera_height import HeightEstimate
+from ghost_tasks.config import LabelConfig, SfmConfig
+from ghost_tasks.labeling import ChunkLabels, label_frames
+from ghost_tasks.sfm import SfmResult, SparseModel
+
+FORWARD = KITTI.parent / "kitti_forward_straight"
+FORWARD_K = (707.0912, 707.0912, 601.8873, 183.1104)  # calib.txt P0 (KITTI seqs 04-12)
+
+# The middle clip; every sweep clip changes one of these (the hard case three).
+MIDDLE = dict(fov_deg=90.0, camera_height=1.5, speed=8.0, distortion=0.0, turn="left", stop_frames=0)
+# Barrel is k < 0 (x_d = x (1 + k r^2) pulls the corners in). At FOV 90 on 16:9 the corner sits
+# at r = 1.15; SIMPLE_RADIAL folds at r = 1 / sqrt(-3k), so k = -0.1 (13 % at the corner, the
+# distortion folding just past it) is the strongest barrel this model can render without
+# blank corners; issue 14 asks for "pinhole to strong barrel", the middle clip is the pinhole.
+BARREL_K = -0.1
+SWEEP = {
+    "middle": {},
+    "fov45": dict(fov_deg=45.0),
+    "fov60": dict(fov_deg=60.0),
+    "fov120": dict(fov_deg=120.0),
+    "height0.8": dict(camera_height=0.8),
+    "height2.5": dict(camera_height=2.5),
+    "speed2": dict(speed=2.0),
+    "speed20": dict(speed=20.0),
+    "barrel": dict(distortion=BARREL_K),
+    "s_bend_stop": dict(turn="s", stop_frames=25),
+    # Issue 14's held-out clip: 150 frames (its "100/100 frames with a future").
+    "hard": dict(fov_deg=53.0, camera_height=1.0, speed=6.0, frames=150),
+}
+REAL = ("kitti03_tuning", "forward_straight_heldout")
+
+
+def real_case(name: str) -> CaseWithTruth:
+    """The real sequences as image folders with their GT poses, K and KITTI's 1.65 m height."""
+    if name == "kitti03_tuning":
+        frames_dir, poses, params, frames = KITTI / "image_0", KITTI / "poses_gt.txt", KITTI_K, 300
+    else:
+        frames_dir, poses, params, frames = FORWARD / "image_l", FORWARD / "poses.txt", FORWARD_K, 51
+    first = cv2.imread(str(min(frames_dir.glob("*.png"))))
+    rotations, translations = kitti_poses(poses)
+    camera = Camera("PINHOLE", first.shape[1], first.shape[0], params)
+    return CaseWithTruth(frames_dir, frames, rotations[:frames], translations[:frames], camera, KITTI_HEIGHT)
+
+
+
+def model_and_true_centers(model: SparseModel, case: CaseWithTruth) -> tuple[np.ndarray, np.ndarray]:
+    """The model's camera centres and the true ones of the same frames."""
+    rows = model.frame_indices
+    return (geometry.camera_centers(model.rotations, model.translations),
+            geometry.camera_centers(case.rotations[rows], case.translations[rows]))
+
+
+def model_scale(model: SparseModel, case: CaseWithTruth) -> float:
+    """Metres per model unit: the similarity that best maps the model's centres onto the truth's."""
+    return geometry.umeyama_similarity(*model_and_true_centers(model, case))[0]
+
+
+def camera_and_pose_errors(result: ChunkLabels, case: CaseWithTruth) -> dict:
+    """Focal chosen vs true, and the largest model's trajectory error after similarity alignment."""
+    if not result.sfm.models:
+        return {"focal_px": None, "true_focal_px": float(np.mean(case.camera.focal_xy))}
+    model = result.sfm.models[0]
+    sfm_centers, true_centers = model_and_true_centers(model, case)
+    scale, rotation, translation = geometry.umeyama_similarity(sfm_centers, true_centers)
+    errors = np.linalg.norm(scale * sfm_centers @ rotation.T + translation - true_centers, axis=1)
+    focal, true_focal = float(np.mean(model.camera.focal_xy)), float(np.mean(case.camera.focal_xy))
+    return {
+        "focal_px": focal,
+        "true_focal_px": true_focal,
+        "focal_relative_error": focal / true_focal - 1.0,
+        "camera_params": list(model.camera.params),
+        "ate_mean_m": float(errors.mean()),
+        "ate_max_m": float(errors.max()),
+        "path_m": float(np.linalg.norm(np.diff(true_centers, axis=0), axis=1).sum()),
+    }
+
+
+def full_keyframe_of(result: ChunkLabels, frame_count: int) -> np.ndarray:
+    keyframe_of = np.arange(frame_count, dtype=np.int64)
+    keyframe_of[result.chunk.start : result.chunk.stop] = result.keyframe_of
+    return keyframe_of
+
+
+def with_true_height(result: ChunkLabels, case: CaseWithTruth, config: LabelConfig) -> ChunkLabels:
+    """The same poses and camera, each model's height replaced by the true one in its units."""
+    heights = {
+        model.model_id: dataclasses.replace(result.heights[model.model_id],
+                                            camera_height=case.camera_height / model_scale(model, case))
+        for model in result.sfm.models
+    }
+    chunk = result.chunk
+    labels = label_frames(range(chunk.own_start, chunk.own_stop), case.frame_count,
+                          full_keyframe_of(result, case.frame_count), result.sfm.models, heights, config)
+    return dataclasses.replace(result, labels=labels, heights=heights)
+
+
+def with_truth_poses(result: ChunkLabels, case: CaseWithTruth, config: LabelConfig) -> ChunkLabels:
+    """True poses, camera and height through the labels' drawing and QC (no SfM, no keyframes)."""
+    count = case.frame_count
+    no_observations = np.zeros(0, np.int64)
+    model = SparseModel(
+        model_id=0, camera=case.camera, frame_indices=np.arange(count), rotations=case.rotations,
+        translations=case.translations, points_xyz=np.zeros((0, 3)), observation_frame=no_observations,
+        observation_point=no_observations, observation_xy=np.zeros((0, 2)), mean_reprojection_error=0.0,
+    )
+    heights = {0: HeightEstimate(case.camera_height, {}, 0, 0.0, 0.0)}
+    keyframe_of = np.arange(count, dtype=np.int64)
+    labels = label_frames(range(result.chunk.own_start, result.chunk.own_stop), count, keyframe_of, (model,),
+                          heights, config)
+    sfm = SfmResult((model,), case.camera.model, (), ("truth poses",))
+    return ChunkLabels(result.chunk, labels, sfm, heights, keyframe_of, {})
+
+
+def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, ChunkLabels]:
+    result, seconds = run_folder(case.frames_dir, case.frame_count, config)
+    horizon = config.horizon_frames
+    row = score(result, case.rotations, case.translations, case.camera, case.camera_height, horizon)
+    row |= camera_and_pose_errors(result, case) | {"seconds": seconds}
+    return row, result
+
+
+def diagnose_cheap(result: ChunkLabels, case: CaseWithTruth, config: LabelConfig) -> dict:
+    horizon = config.horizon_frames
+    out = {}
+    for name, relabel in (("true_height", with_true_height), ("truth_poses", with_truth_poses)):
+        if name == "true_height" and not result.sfm.models:
+            continue
+        relabeled = relabel(result, case, config)
+        out[name] = score(relabeled, case.rotations, case.translations, case.camera, case.camera_height,
+                          horizon)
+    return out
+
+
+def diagnose_true_k(case: CaseWithTruth, config: LabelConfig) -> dict:
+    """Labels with the true intrinsics fixed in SfM, then also with the true height."""
+    camera = case.camera
+    true_k = dataclasses.replace(config.sfm, camera_model=camera.model, intrinsics=tuple(camera.params))
+    fixed = dataclasses.replace(config, sfm=true_k)
+    row, result = measure(case, fixed)
+    relabeled = with_true_height(result, case, fixed) if result.sfm.models else result
+    both = score(relabeled, case.rotations, case.translations, case.camera, case.camera_height,
+                 fixed.horizon_frames)
+    return {"true_K": row, "true_K_true_height": both}
+
+
+def height_text(row: dict) -> str:
+    height = row["height_relative_error"]
+    return "-" if height is None else f"{height:+.1%}"
+
+
+def focal_text(row: dict) -> str:
+    return f"{row['focal_px']:.0f}/{row['true_focal_px']:.0f}" if row.get("focal_px") else "-"
+
+
+def describe(row: dict) -> str:
+    """One progress line per labeling run."""
+    return (f"IoU {row['mean_iou']:.3f} p10 {row['p10_iou']:.3f} height err {height_text(row)} "
+            f"yield {row['ok_frames']}/{row['frames_with_future']} focal {focal_text(row)} "
+            f"{row['camera_model']} ATE {row.get('ate_mean_m', float('nan')):.2f} m")
+
+
+def print_table(results: dict) -> None:
+    """Per case: the labels' scores, then the mean IoU of each diagnosis (- where not run)."""
+    diagnoses = ("true_height", "truth_poses", "true_K", "true_K_true_height")
+    print(f"\n{'case':26s} {'mean':>6s} {'p10':>6s} {'height':>7s} {'yield':>8s} {'focal est/true':>15s} "
+          f"{'model':14s} {'true_h':>6s} {'truth':>6s} {'true_K':>6s} {'K+h':>6s}  counts")
+    for name, row in results["cases"].items():
+        diagnosis = row.get("diagnosis", {})
+        ious = " ".join(f"{diagnosis[key]['mean_iou']:6.3f}" if key in diagnosis else f"{'-':>6s}"
+                        for key in diagnoses)
+        print(f"{name:26s} {row['mean_iou']:6.3f} {row['p10_iou']:6.3f} {height_text(row):>7s} "
+              f"{row['ok_frames']:>4d}/{row['frames_with_future']:<3d} {focal_text(row):>15s} "
+              f"{row['camera_model']:14s} {ious}  {row['counts']}")
+    worst = min(results["cases"], key=lambda name: results["cases"][name]["mean_iou"])
+    print(f"worst: {worst} ({results['cases'][worst]['mean_iou']:.3f})")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clips", default=",".join(SWEEP), help="synthetic clips (names in SWEEP)")
+    parser.add_argument("--real", default=",".join(REAL), help=f"real cases, of {', '.join(REAL)}")
+    parser.add_argument("--frames", type=int, default=180, help="frames per synthetic clip (hard: 150)")
+    parser.add_argument("--diagnose", type=int, default=3, help="worst cases to re-label with the true K")
+    parser.add_argument("--sfm", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override one SfmConfig field (Python literal)")
+    parser.add_argument("--json", type=Path, default=RESULTS / "label_sweep.json")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    pairs = (item.partition("=") for item in args.sfm)
+    overrides = {name: ast.literal_eval(value) for name, _, value in pairs}
+    config = LabelConfig(sfm=SfmConfig(**overrides))
+    results: dict = {"settings": vars(args) | {"json": str(args.json)}, "middle": MIDDLE, "cases": {}}
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+
+    def save() -> None:
+        args.json.write_text(json.dumps(results, indent=2, default=str))
+
+    from ghost_tasks.synth import SynthConfig
+
+    cases: dict[str, CaseWithTruth] = {}
+    with tempfile.TemporaryDirectory(prefix="label_sweep.") as scratch:
+        names = [name for name in args.clips.split(",") + args.real.split(",") if name]
+        for name in names:
+            if name in SWEEP:
+                settings = MIDDLE | {"frames": args.frames} | SWEEP[name]
+                settings["frames"] = min(settings["frames"], args.frames)  # a smoke run shortens the hard case
+                (Path(scratch) / name).mkdir()
+                case = synthetic_case(Path(scratch) / name, SynthConfig(width=640, height=360, **settings))
+                kind = {"kind": "synthetic", "settings": settings}
+            else:
+                case = real_case(name)
+                kind = {"kind": "real", "tuning": name == "kitti03_tuning"}
+            cases[name] = case
+            row, result = measure(case, config)
+            diagnosis = diagnose_cheap(result, case, config)
+            row |= kind | {"true_height_m": case.camera_height, "diagnosis": diagnosis}
+            results["cases"][name] = row
+            print(f"{name:26s} {describe(row)} {row['seconds']:.0f}s", flush=True)
+            save()
+        worst = sorted(results["cases"], key=lambda name: results["cases"][name]["mean_iou"])[: args.diagnose]
+        for name in worst:
+            diagnosis = results["cases"][name]["diagnosis"]
+            diagnosis |= diagnose_true_k(cases[name], config)
+            print(f"{name:26s} true K: {describe(diagnosis['true_K'])}", flush=True)
+            save()
+    print_table(results)
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
