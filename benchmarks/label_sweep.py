@@ -17,7 +17,7 @@ The `--diagnose` worst cases are labeled again with the true intrinsics fixed (t
 true_K + true height. Prints a table; writes benchmarks/results/label_sweep.json after every
 case, so a stopped run keeps what it measured.
 
-    .venv/bin/python benchmarks/label_sweep.py                     # everything (~25 min, 2 cores)
+    .venv/bin/python benchmarks/label_sweep.py                     # everything (30 min, 2 cores)
     .venv/bin/python benchmarks/label_sweep.py --clips fov45,hard --real "" --frames 60  # smoke
 """
 
