@@ -95,3 +95,28 @@ def test_the_watcher_survives_a_locked_or_missing_database(tmp_path, monkeypatch
 
         time.sleep(0.05)
     assert events[0] == ProgressEvent(Stage.MATCH, 0, 5) and events[-1] == ProgressEvent(Stage.MATCH, 5, 5)
+
+
+def test_the_mapper_gets_the_video_settings_of_the_config(tmp_path, monkeypatch):
+    """Each SfmConfig lever reaches COLMAP's options (issue 10: measured in docs/labeling.md)."""
+    import pycolmap
+
+    from ghost_tasks import sfm
+
+    seen = {}
+
+    def fake_mapping(database, image_dir, out_dir, options, next_image_callback=None):
+        seen["options"] = options
+        return {}
+
+    monkeypatch.setattr(pycolmap, "incremental_mapping", fake_mapping)
+    monkeypatch.setattr(sfm, "_num_images", lambda database: 0)
+    config = SfmConfig(num_threads=1)
+    sfm._map(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
+    options = seen["options"]
+    assert options.ba_global_frames_ratio == config.ba_global_frames_ratio
+    assert options.ba_global_max_num_iterations == config.ba_global_max_iterations == 20
+    assert (
+        options.mapper.ba_global_ignore_redundant_points3D is config.ba_global_ignore_redundant_points is True
+    )
+    assert options.mapper.init_min_tri_angle == config.relaxed_init_min_tri_angle
