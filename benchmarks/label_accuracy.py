@@ -207,6 +207,22 @@ def bench_synthetic(sfm_overrides: dict, size: str, clips: list[str]) -> dict:
     return out
 
 
+def add_sfm_argument(parser: argparse.ArgumentParser) -> None:
+    """`--sfm FIELD=VALUE` (repeatable): one SfmConfig field per use, so a lever is measured, not edited."""
+    parser.add_argument(
+        "--sfm",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one SfmConfig field (Python literal), e.g. relaxed_init_first=False",
+    )
+
+
+def sfm_overrides(args: argparse.Namespace) -> dict:
+    pairs = (item.partition("=") for item in args.sfm)
+    return {name: ast.literal_eval(value) for name, _, value in pairs}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", choices=["kitti", "synthetic"], default=None)
@@ -216,20 +232,11 @@ def main() -> None:
     parser.add_argument("--mapper", default="incremental")
     parser.add_argument("--synth-size", default="640x360")
     parser.add_argument("--clips", default=",".join(SYNTH_CLIPS), help="synthetic clips to run")
-    parser.add_argument(
-        "--sfm",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override one SfmConfig field (Python literal), e.g. relaxed_init_first=False",
-    )
+    add_sfm_argument(parser)
     parser.add_argument("--json", type=Path, default=RESULTS / "label_accuracy.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    overrides = {"camera_model": args.camera_model, "mapper": args.mapper}
-    for item in args.sfm:
-        name, _, value = item.partition("=")
-        overrides[name] = ast.literal_eval(value)
+    overrides = {"camera_model": args.camera_model, "mapper": args.mapper} | sfm_overrides(args)
     results: dict = {"settings": vars(args) | {"json": str(args.json)}}
     if args.only in (None, "synthetic"):
         results["synthetic"] = bench_synthetic(overrides, args.synth_size, args.clips.split(","))

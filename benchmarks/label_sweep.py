@@ -24,7 +24,6 @@ case, so a stopped run keeps what it measured.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import json
 import logging
@@ -39,9 +38,11 @@ from label_accuracy import (
     KITTI_HEIGHT,
     RESULTS,
     CaseWithTruth,
+    add_sfm_argument,
     kitti_poses,
     run_folder,
     score,
+    sfm_overrides,
     synthetic_case,
 )
 
@@ -255,19 +256,11 @@ def main() -> None:
     parser.add_argument("--real", default=",".join(REAL), help=f"real cases, of {', '.join(REAL)}")
     parser.add_argument("--frames", type=int, default=180, help="frames per synthetic clip (hard: 150)")
     parser.add_argument("--diagnose", type=int, default=3, help="worst cases to re-label with the true K")
-    parser.add_argument(
-        "--sfm",
-        action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override one SfmConfig field (Python literal)",
-    )
+    add_sfm_argument(parser)
     parser.add_argument("--json", type=Path, default=RESULTS / "label_sweep.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
-    pairs = (item.partition("=") for item in args.sfm)
-    overrides = {name: ast.literal_eval(value) for name, _, value in pairs}
-    config = LabelConfig(sfm=SfmConfig(**overrides))
+    config = LabelConfig(sfm=SfmConfig(**sfm_overrides(args)))
     results: dict = {"settings": vars(args) | {"json": str(args.json)}, "middle": MIDDLE, "cases": {}}
     args.json.parent.mkdir(parents=True, exist_ok=True)
 

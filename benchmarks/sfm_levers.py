@@ -19,7 +19,14 @@ from pathlib import Path
 import cv2
 from common import RESULTS, synthetic_clip
 
-RELAXED_INIT = {"init_min_tri_angle": 4.0, "init_max_forward_motion": 0.999, "init_min_num_inliers": 50}
+from ghost_tasks.config import SfmConfig
+
+PAPER = SfmConfig()  # the paper's three settings and the factory's relaxed init, defined once there
+RELAXED_INIT = {
+    "init_min_tri_angle": PAPER.relaxed_init_min_tri_angle,
+    "init_max_forward_motion": PAPER.relaxed_init_max_forward_motion,
+    "init_min_num_inliers": PAPER.relaxed_init_min_num_inliers,
+}
 
 
 def decode(clip: Path, out: Path) -> list[str]:
@@ -39,7 +46,7 @@ def extract_and_match(
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "SIMPLE_RADIAL"
     extraction = pycolmap.FeatureExtractionOptions()
-    extraction.sift.max_num_features = 1000
+    extraction.sift.max_num_features = PAPER.max_num_features
     extraction.sift.first_octave = first_octave
     extraction.num_threads = threads
     started = time.perf_counter()
@@ -54,12 +61,12 @@ def extract_and_match(
     )
     extract_s = time.perf_counter() - started
     matching = pycolmap.FeatureMatchingOptions()
-    matching.sift.max_ratio = 0.7
+    matching.sift.max_ratio = PAPER.max_ratio
     matching.num_threads = threads
     pairing = pycolmap.SequentialPairingOptions()
     pairing.quadratic_overlap = quadratic
     verification = pycolmap.TwoViewGeometryOptions()
-    verification.min_num_inliers = 30
+    verification.min_num_inliers = PAPER.min_num_inliers
     started = time.perf_counter()
     pycolmap.match_sequential(
         database,
@@ -88,7 +95,7 @@ def mapping(
         owner, _, leaf = name.rpartition(".")
         setattr(getattr(options, owner) if owner else options, leaf, value)
     options.num_threads = threads
-    options.min_model_size = 20
+    options.min_model_size = PAPER.min_model_frames
     if ba_ratio is not None:
         options.ba_global_frames_ratio = ba_ratio
         options.ba_global_points_ratio = ba_ratio
