@@ -119,6 +119,7 @@ def camera_and_pose_errors(result: ChunkLabels, case: CaseWithTruth) -> dict:
         "focal_px": focal,
         "true_focal_px": true_focal,
         "focal_relative_error": focal / true_focal - 1.0,
+        "height_spread": result.heights[model.model_id].spread,  # what QC's max_height_spread reads
         "camera_params": list(model.camera.params),
         "ate_mean_m": float(errors.mean()),
         "ate_max_m": float(errors.max()),
@@ -216,6 +217,11 @@ def height_text(row: dict) -> str:
     return "-" if height is None else f"{height:+.1%}"
 
 
+def spread_text(row: dict) -> str:
+    spread = row.get("height_spread")
+    return "-" if spread is None else f"{spread:.1%}"
+
+
 def focal_text(row: dict) -> str:
     return f"{row['focal_px']:.0f}/{row['true_focal_px']:.0f}" if row.get("focal_px") else "-"
 
@@ -224,6 +230,7 @@ def describe(row: dict) -> str:
     """One progress line per labeling run."""
     return (
         f"IoU {row['mean_iou']:.3f} p10 {row['p10_iou']:.3f} height err {height_text(row)} "
+        f"spread {spread_text(row)} "
         f"yield {row['ok_frames']}/{row['frames_with_future']} focal {focal_text(row)} "
         f"{row['camera_model']} ATE {row.get('ate_mean_m', float('nan')):.2f} m"
     )
@@ -233,7 +240,8 @@ def print_table(results: dict) -> None:
     """Per case: the labels' scores, then the mean IoU of each diagnosis (- where not run)."""
     diagnoses = ("true_height", "truth_poses", "true_K", "true_K_true_height")
     print(
-        f"\n{'case':26s} {'mean':>6s} {'p10':>6s} {'height':>7s} {'yield':>8s} {'focal est/true':>15s} "
+        f"\n{'case':26s} {'mean':>6s} {'p10':>6s} {'height':>7s} {'spread':>7s} {'yield':>8s} "
+        f"{'focal est/true':>15s} "
         f"{'model':14s} {'true_h':>6s} {'truth':>6s} {'true_K':>6s} {'K+h':>6s}  counts"
     )
     for name, row in results["cases"].items():
@@ -243,7 +251,8 @@ def print_table(results: dict) -> None:
         )
         print(
             f"{name:26s} {row['mean_iou']:6.3f} {row['p10_iou']:6.3f} {height_text(row):>7s} "
-            f"{row['ok_frames']:>4d}/{row['frames_with_future']:<3d} {focal_text(row):>15s} "
+            f"{spread_text(row):>7s} {row['ok_frames']:>4d}/{row['frames_with_future']:<3d} "
+            f"{focal_text(row):>15s} "
             f"{row['camera_model']:14s} {ious}  {row['counts']}"
         )
     worst = min(results["cases"], key=lambda name: results["cases"][name]["mean_iou"])
@@ -255,6 +264,12 @@ def main() -> None:
     parser.add_argument("--clips", default=",".join(SWEEP), help="synthetic clips (names in SWEEP)")
     parser.add_argument("--real", default=",".join(REAL), help=f"real cases, of {', '.join(REAL)}")
     parser.add_argument("--frames", type=int, default=180, help="frames per synthetic clip (hard: 150)")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="renderings per synthetic clip (seeds 0..N-1; seed k > 0 is `clip@k`)",
+    )
     parser.add_argument("--diagnose", type=int, default=3, help="worst cases to re-label with the true K")
     add_sfm_argument(parser)
     parser.add_argument("--json", type=Path, default=RESULTS / "label_sweep.json")
@@ -271,10 +286,19 @@ def main() -> None:
 
     cases: dict[str, CaseWithTruth] = {}
     with tempfile.TemporaryDirectory(prefix="label_sweep.") as scratch:
-        names = [name for name in args.clips.split(",") + args.real.split(",") if name]
+        clips = [name for name in args.clips.split(",") if name]
+        seeded = [name if seed == 0 else f"{name}@{seed}" for name in clips for seed in range(args.seeds)]
+        real = [name for name in args.real.split(",") if name]
+        names = seeded + real
+        unknown = sorted((set(clips) - set(SWEEP)) | (set(real) - set(REAL)))
+        if unknown:
+            parser.error(
+                f"unknown case {', '.join(unknown)}; clips {', '.join(SWEEP)}; real {', '.join(REAL)}"
+            )
         for name in names:
-            if name in SWEEP:
-                settings = MIDDLE | {"frames": args.frames} | SWEEP[name]
+            clip, _, seed = name.partition("@")
+            if clip in SWEEP:
+                settings = MIDDLE | {"frames": args.frames} | SWEEP[clip] | {"seed": int(seed or 0)}
                 settings["frames"] = min(
                     settings["frames"], args.frames
                 )  # a smoke run shortens the hard case

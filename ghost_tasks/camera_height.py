@@ -10,6 +10,7 @@ a multiple of the median inter-frame step, which is scale-free.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -27,6 +28,14 @@ class HeightEstimate:
     ground_point_count: int
     radius: float  # search radius used, model units
     median_step: float  # median distance between consecutive distinct camera centres
+
+    @cached_property
+    def spread(self) -> float | None:
+        """How much the frames disagree on the height: median |h_i - h| / h (None: too few frames).
+
+        One rigid, correctly calibrated model puts the road at the same depth below every camera;
+        a focal self-calibrated wrong bends the scene, and the frames' heights scatter."""
+        return height_spread(np.fromiter(self.per_frame.values(), dtype=float))
 
 
 def ground_point_rows(model: SparseModel, config: HeightConfig) -> np.ndarray:
@@ -72,6 +81,14 @@ def estimate_camera_height(model: SparseModel, config: HeightConfig) -> HeightEs
             per_frame[int(model.frame_indices[index])] = intercept
     camera_height = float(np.median(list(per_frame.values()))) if per_frame else None
     return HeightEstimate(camera_height, per_frame, int(ground_rows.size), radius, step)
+
+
+def height_spread(per_frame_heights: np.ndarray) -> float | None:
+    """Median absolute deviation of per-frame heights over their median; None below 3 frames."""
+    if per_frame_heights.size < 3:
+        return None
+    median = float(np.median(per_frame_heights))
+    return float(np.median(np.abs(per_frame_heights - median)) / median) if median > 0 else None
 
 
 def ground_line_intercept(depth: np.ndarray, down: np.ndarray) -> float:

@@ -97,6 +97,12 @@ class SfmConfig:
     # failed default first attempt mapped every straight unit twice (issue 10, measured in
     # docs/labeling.md, "Speed and scale").
     relaxed_init_first: bool = True
+    # When the largest model's frames disagree on the camera height (QcConfig.max_height_spread),
+    # map once more from the other initial pair and keep the more consistent model. Measured on
+    # issue 14's 45 deg clip under COLMAP's global BA defaults: relaxed first gave a bent model
+    # (focal 451 px for 773, spread 46 %, IoU 0.62), default first a right one (784 px, spread
+    # 0.7 %, IoU 0.99). Costs one more reconstruction, only for a model QC would reject anyway.
+    remap_inconsistent: bool = True
     # COLMAP runs a global bundle adjustment each time the model grows by 10 % (ratio 1.1);
     # on video the local BA already holds the new frames: 1.4 mapped the same 150 frames in
     # 20.8 vs 29.1 s with the same focal (320.9 vs 321.0 px, truth 320; docs/labeling.md).
@@ -148,6 +154,14 @@ class QcConfig:
     stationary_travel_fraction: float = 0.5
     min_mask_fraction: float = 1e-4  # a mask smaller than this share of the image is not valid
     min_future_fraction: float = 0.5  # share of the horizon that must be registered in the model
+    # A model whose frames disagree on the camera height is not one rigid scene: a focal
+    # self-calibrated wrong bends it (issue 14's 45 deg lens: focal 451 px for 773, per-frame
+    # heights spread 46 % around their median, masks IoU 0.62, all passed as ok). Correct models
+    # spread 0.4-0.9 % (10 synthetic clips, 40-120 deg), 3.3 % (KITTI-03) and 3.7 % (a straight
+    # 45 deg clip whose focal is free but whose masks are right). A mask drawn with a height 15 %
+    # off is 15 % too wide and too low, which alone costs about the 0.15 IoU the p10 goal (0.85)
+    # allows; above this spread (median |h_i - h| / h) every frame of the model is `null`.
+    max_height_spread: float = 0.15
 
 
 @dataclass(frozen=True)

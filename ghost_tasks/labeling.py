@@ -88,20 +88,79 @@ def label_chunk(
     )
     image_dir = frame_paths[0].parent
     names = [frame_paths[index - chunk.start].name for index in keyframes]
-    try:
-        sfm = reconstruct(image_dir, names, work_dir, config.sfm, notify)
-    except SfmFailure as failure:
-        # A chunk SfM cannot reconstruct still gets labels: every frame unregistered, with why.
-        logger.warning("chunk %d: %s", chunk.chunk_index, failure)
-        sfm = SfmResult((), config.sfm.camera_model, (), (str(failure),))
+    sfm = _reconstruct(image_dir, names, work_dir, config, notify, chunk.chunk_index)
     report(Stage.HEIGHT)
-    heights = {model.model_id: estimate_camera_height(model, config.height) for model in sfm.models}
+    heights = _estimate_heights(sfm, config)
+    sfm, heights = _remap_if_inconsistent(
+        sfm, heights, image_dir, names, work_dir, config, notify, chunk.chunk_index
+    )
     report(Stage.MASKS)
     labels = label_frames(
         range(chunk.own_start, chunk.own_stop), num_video_frames, keyframe_of, sfm.models, heights, config
     )
     report(Stage.DONE)
     return ChunkLabels(chunk, labels, sfm, heights, keyframe_local, stage_seconds)
+
+
+def _reconstruct(
+    image_dir: Path, names: list[str], work_dir: Path, config: LabelConfig, notify: Progress, chunk_index: int
+) -> SfmResult:
+    try:
+        return reconstruct(image_dir, names, work_dir, config.sfm, notify)
+    except SfmFailure as failure:
+        # A chunk SfM cannot reconstruct still gets labels: every frame unregistered, with why.
+        logger.warning("chunk %d: %s", chunk_index, failure)
+        return SfmResult((), config.sfm.camera_model, (), (str(failure),))
+
+
+def _estimate_heights(sfm: SfmResult, config: LabelConfig) -> dict[int, HeightEstimate]:
+    return {model.model_id: estimate_camera_height(model, config.height) for model in sfm.models}
+
+
+def _largest_model_spread(sfm: SfmResult, heights: dict[int, HeightEstimate]) -> float | None:
+    return heights[sfm.models[0].model_id].spread if sfm.models else None
+
+
+def _remap_if_inconsistent(
+    sfm: SfmResult,
+    heights: dict[int, HeightEstimate],
+    image_dir: Path,
+    names: list[str],
+    work_dir: Path,
+    config: LabelConfig,
+    notify: Progress,
+    chunk_index: int,
+) -> tuple[SfmResult, dict[int, HeightEstimate]]:
+    """Map once more, from the other initial pair, when the largest model's heights disagree.
+
+    QC would null every frame of such a model (`QcConfig.max_height_spread`); a bent model is one
+    outcome of a chaotic mapper, and another start usually is not bent (docs/labeling.md, issue 14)."""
+    spread = _largest_model_spread(sfm, heights)
+    if not config.sfm.remap_inconsistent or spread is None or spread <= config.qc.max_height_spread:
+        return sfm, heights
+    other = replace(config.sfm, relaxed_init_first=not config.sfm.relaxed_init_first)
+    start = "relaxed" if other.relaxed_init_first else "default"
+    logger.warning(
+        "chunk %d: camera heights spread %.0f%% (limit %.0f%%): mapping again from the %s initial pair",
+        chunk_index,
+        100 * spread,
+        100 * config.qc.max_height_spread,
+        start,
+    )
+    remapped = _reconstruct(
+        image_dir, names, work_dir / "remap", replace(config, sfm=other), notify, chunk_index
+    )
+    remapped_heights = _estimate_heights(remapped, config)
+    remapped_spread = _largest_model_spread(remapped, remapped_heights)
+    better = remapped_spread is not None and remapped_spread < spread
+    note = (
+        f"camera heights spread {spread:.1%} (limit {config.qc.max_height_spread:.0%}); "
+        f"mapped again from the {start} initial pair: "
+        + (f"spread {remapped_spread:.1%}" if remapped_spread is not None else "no model")
+        + (", kept" if better else ", first model kept")
+    )
+    chosen, chosen_heights = (remapped, remapped_heights) if better else (sfm, heights)
+    return replace(chosen, notes=chosen.notes + (note,)), chosen_heights
 
 
 def label_frames(
@@ -133,8 +192,12 @@ def _label_frame(
 ) -> FrameLabel:
     horizon = config.horizon_frames
     track, model = _best_track(frame_index, keyframe_of, models, horizon)
-    camera_height = heights[model.model_id].camera_height if model is not None else None
-    status = classify_before_mask(frame_index, num_video_frames, horizon, track, camera_height, config.qc)
+    height = heights[model.model_id] if model is not None else None
+    camera_height = height.camera_height if height is not None else None
+    spread = height.spread if height is not None else None
+    status = classify_before_mask(
+        frame_index, num_video_frames, horizon, track, camera_height, config.qc, height_spread=spread
+    )
     mask = None
     if status is None:
         mask = render_trajectory_mask(track, camera_height, model, config.masks)

@@ -32,8 +32,12 @@ def classify_before_mask(
     track: FutureTrack | None,
     camera_height: float | None,
     config: QcConfig,
+    height_spread: float | None = None,
 ) -> FrameStatus | None:
-    """Status from the cheap checks, or None when the frame's mask should be drawn."""
+    """Status from the cheap checks, or None when the frame's mask should be drawn.
+
+    `height_spread` is how much the model's frames disagree on the camera height
+    (`HeightEstimate.spread`): fewer but right labels, so an inconsistent model labels nothing."""
     if frame_index + horizon_frames >= num_video_frames:
         return FrameStatus(
             frame_index, "no_future", f"video ends {num_video_frames - 1 - frame_index} frames later"
@@ -42,6 +46,13 @@ def classify_before_mask(
         return FrameStatus(frame_index, "unregistered", "frame not in any SfM model")
     if camera_height is None:
         return FrameStatus(frame_index, "null", "no ground points to estimate the camera height")
+    if height_spread is not None and height_spread > config.max_height_spread:
+        return FrameStatus(
+            frame_index,
+            "null",
+            f"model inconsistent: its frames' camera heights spread {height_spread:.0%} "
+            f"(limit {config.max_height_spread:.0%}; a wrongly self-calibrated focal bends the scene)",
+        )
     if track.travel < config.stationary_travel_fraction * camera_height:
         return FrameStatus(
             frame_index, "stationary", f"travel {track.travel / camera_height:.2f} x height over the horizon"

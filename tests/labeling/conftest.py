@@ -62,10 +62,17 @@ def pinhole() -> Camera:
 
 @pytest.fixture
 def straight_drive(pinhole):
-    """60 frames driving straight along +z at 1 unit/frame, camera 1.5 units above a flat road (y down)."""
+    """60 frames driving straight along +z at 1 unit/frame, camera 1.5 units above a flat road (y down).
+
+    `ground_slope` bends the scene: the road drops by that much per unit ahead while the path
+    stays level, as in a model whose focal was self-calibrated wrong (issue 14)."""
 
     def build(
-        camera_height: float = 1.5, outlier_fraction: float = 0.0, seed: int = 0, frames: int = 60
+        camera_height: float = 1.5,
+        outlier_fraction: float = 0.0,
+        seed: int = 0,
+        frames: int = 60,
+        ground_slope: float = 0.0,
     ) -> SparseModel:
         rng = np.random.default_rng(seed)
         centers = np.stack([np.zeros(frames), np.zeros(frames), np.arange(frames, dtype=float)], axis=1)
@@ -74,6 +81,7 @@ def straight_drive(pinhole):
             [rng.uniform(-4, 4, count), np.full(count, camera_height), rng.uniform(0, frames + 20, count)],
             axis=1,
         )
+        ground[:, 1] += ground_slope * ground[:, 2]
         outliers = rng.random(count) < outlier_fraction
         ground[outliers, 1] = camera_height - rng.uniform(
             0.3, 3.0, outliers.sum()

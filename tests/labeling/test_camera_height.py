@@ -1,8 +1,14 @@
 import numpy as np
 import pytest
 
-from ghost_tasks.camera_height import estimate_camera_height, ground_line_intercept, ground_point_rows
-from ghost_tasks.config import HeightConfig
+from ghost_tasks import geometry
+from ghost_tasks.camera_height import (
+    estimate_camera_height,
+    ground_line_intercept,
+    ground_point_rows,
+    height_spread,
+)
+from ghost_tasks.config import HeightConfig, QcConfig
 from ghost_tasks.sfm import SparseModel
 
 
@@ -52,3 +58,25 @@ def test_no_ground_points_gives_no_height(straight_drive):
     model = straight_drive()
     empty = SparseModel(**{**model.__dict__, "observation_xy": np.zeros_like(model.observation_xy)})
     assert estimate_camera_height(empty, HeightConfig()).camera_height is None
+
+
+def test_height_spread_is_the_median_absolute_deviation_over_the_median():
+    assert height_spread(np.array([1.0, 1.0, 1.0])) == 0.0
+    assert height_spread(np.array([0.9, 1.0, 1.1, 1.0, 1.3])) == pytest.approx(0.1)
+    assert height_spread(np.array([1.0, 2.0])) is None  # too few frames to disagree
+
+
+def test_a_flat_road_gives_every_frame_the_same_height(straight_drive):
+    estimate = estimate_camera_height(straight_drive(camera_height=1.5), HeightConfig())
+    assert estimate.spread == pytest.approx(0.0, abs=0.01)
+
+
+def test_a_bent_scene_spreads_the_frames_heights(straight_drive):
+    """Each frame's ground line meets its own camera at 1.5 + 0.05 z, so the heights disagree."""
+    bent = straight_drive(camera_height=1.5, ground_slope=0.05)
+    estimate = estimate_camera_height(bent, HeightConfig())
+    frames = np.array(sorted(estimate.per_frame))
+    centers = geometry.camera_centers(bent.rotations, bent.translations)
+    expected = height_spread(1.5 + 0.05 * centers[frames, 2])
+    assert expected > QcConfig().max_height_spread
+    assert estimate.spread == pytest.approx(expected, rel=0.05)

@@ -90,3 +90,24 @@ def test_a_track_that_leaves_the_view_is_null(straight_drive):
     assert label.mask is None
     ok = _label_frame(0, 100, keyframe_of, (model,), heights, LabelConfig())
     assert ok.status == "ok" and ok.mask is not None and ok.model_id == 0
+
+
+def test_a_model_whose_frames_disagree_on_the_height_labels_nothing(straight_drive):
+    """Fewer but right labels (issue 14): above the spread limit every frame is null, and says why."""
+    model = straight_drive(frames=60)
+    track = future_track(model, np.arange(120), 0, HORIZON)
+    limit = QcConfig().max_height_spread
+    inconsistent = classify_before_mask(0, 100, HORIZON, track, 1.5, QcConfig(), height_spread=limit * 1.5)
+    assert inconsistent.status == "null"
+    assert "heights spread 22%" in inconsistent.reason and "limit 15%" in inconsistent.reason
+    assert classify_before_mask(0, 100, HORIZON, track, 1.5, QcConfig(), height_spread=limit * 0.9) is None
+
+
+def test_labels_use_the_spread_of_the_frames_own_model(straight_drive):
+    model = straight_drive(frames=60)
+    keyframe_of = np.arange(60)
+    consistent = {0: HeightEstimate(1.5, {0: 1.5, 1: 1.52, 2: 1.49, 3: 1.5}, 0, 0.0, 1.0)}
+    scattered = {0: HeightEstimate(1.5, {0: 1.5, 1: 0.8, 2: 2.6, 3: 1.1}, 0, 0.0, 1.0)}
+    assert _label_frame(0, 100, keyframe_of, (model,), consistent, LabelConfig()).status == "ok"
+    label = _label_frame(0, 100, keyframe_of, (model,), scattered, LabelConfig())
+    assert label.status == "null" and label.reason.startswith("model inconsistent") and label.mask is None
