@@ -157,10 +157,11 @@ class QcConfig:
     # A model whose frames disagree on the camera height is not one rigid scene: a focal
     # self-calibrated wrong bends it (issue 14's 45 deg lens: focal 451 px for 773, per-frame
     # heights spread 46 % around their median, masks IoU 0.62, all passed as ok). Correct models
-    # spread 0.4-0.9 % (10 synthetic clips, 40-120 deg), 3.3 % (KITTI-03) and 3.7 % (a straight
-    # 45 deg clip whose focal is free but whose masks are right). A mask drawn with a height 15 %
-    # off is 15 % too wide and too low, which alone costs about the 0.15 IoU the p10 goal (0.85)
-    # allows; above this spread (median |h_i - h| / h) every frame of the model is `null`.
+    # spread 0.3-2.5 % (the 11-clip sweep and 6 narrow-lens renderings, docs/labeling.md),
+    # 2.9-3.3 % (KITTI-03) and 3.7 % (a straight 45 deg clip whose focal is free but whose masks
+    # are right). A mask drawn with a height 15 % off is 15 % too wide and too low, which alone
+    # costs about the 0.15 IoU the p10 goal (0.85) allows; above this spread (median |h_i - h| / h)
+    # every frame of the model is `null`.
     max_height_spread: float = 0.15
 
 
