@@ -115,6 +115,20 @@ class SfmConfig:
     # (truth 320); local BA over 4 frames instead of 6 was slower (66.7 s).
     ba_global_ignore_redundant_points: bool = True
     ba_global_max_iterations: int = 20
+    # 10 fps video is denser than SfM needs, and most of a unit's mapping time was global BA,
+    # whose cost grew faster than the unit (a 360-frame unit of the 1200-frame synthetic clip:
+    # 74 of 102 s). Mapping every 2nd frame and registering the others to the model by PnP
+    # afterwards took 16.4 + 0.7 s there, the registered frames as close to the true path as
+    # the mapped ones (docs/labeling.md, "Speed and scale"). 1 maps every frame.
+    map_every: int = 2
+    # Shorter units map every frame: their global BAs are cheap (under 4 s each below 110
+    # frames in that profile), and thinned, the two 70-frame halves of the cut clip in
+    # tests/labeling/test_units.py (35 mapped frames each) split into a third model in 1 run of 2.
+    map_every_from: int = 150
+    # Tracks of a thinned model are half as long: its frames scored 0.986 vs 0.991 mapping every
+    # frame (the 180-frame middle clip; mapped and registered frames alike). One global BA over
+    # all frames after the registration gave 0.991 again, at the cost of one BA per unit.
+    adjust_after_register: bool = True
     num_threads: int = field(default_factory=lambda: os.cpu_count() or 1)
     device: str = "auto"  # auto | cpu | cuda (pycolmap-cuda12 when installed)
     random_seed: int = 0  # deterministic RANSAC and mapper

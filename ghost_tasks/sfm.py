@@ -10,6 +10,10 @@ camera per video, incremental mapper) plus what real footage needed, each measur
   mapped from scratch (then most frames, then lowest error).
 - Pure forward motion defeats COLMAP's initial-pair test, so the mapper starts from a relaxed
   initial pair and retries with COLMAP's defaults when that leaves most frames unregistered.
+- 10 fps video is denser than SfM needs: the mapper reconstructs every `map_every`-th frame and
+  the frames in between are registered to its model afterwards by PnP (pycolmap's
+  IncrementalMapper) and adjusted with it once: the mapper's repeated global bundle
+  adjustments cost more than linearly in the frames mapped.
 - COLMAP's extraction and matching calls report nothing until they return, so a watcher thread
   counts the feature database's rows (and the mapper's registrations) and reports progress.
 pycolmap is imported inside functions: imported before prefect it aborts the process at exit.
@@ -74,9 +78,10 @@ class SfmResult:
 @dataclass(frozen=True)
 class _Attempt:
     reconstructions: dict
-    registered: int
+    registered: int  # frames the mapper registered, of those it was given
     reprojection_error: float
     notes: tuple[str, ...]
+    map_every: int = 1  # the mapper was given 1 frame in this many (`_mapped_names`)
 
 
 class _Watcher:
@@ -127,6 +132,14 @@ def _count_rows(database: Path, table: str) -> Callable[[], int]:
     return count
 
 
+def _quiet_colmap() -> None:
+    """COLMAP logs to stderr only when ghost's own log is at DEBUG. pycolmap's mapping and
+    bundle-adjustment calls can leave COLMAP's level at INFO, so this is set again after them."""
+    import pycolmap
+
+    pycolmap.logging.minloglevel = 0 if logger.isEnabledFor(logging.DEBUG) else 2
+
+
 def frame_index_of(image_name: str) -> int:
     """Frame images are named by their 0-based index in the sampled sequence."""
     return int(Path(image_name).stem)
@@ -147,7 +160,7 @@ def reconstruct(
 
     _validate(config)
     pycolmap.set_random_seed(config.random_seed)
-    pycolmap.logging.minloglevel = 0 if logger.isEnabledFor(logging.DEBUG) else 2
+    _quiet_colmap()
     work_dir.mkdir(parents=True, exist_ok=True)
     if len(image_names) < config.min_model_frames:
         raise SfmFailure(f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}")
@@ -181,7 +194,7 @@ def reconstruct(
         progress=progress,
     )
     notes.extend(attempt.notes)
-    return _collect(attempt, model_name, work_dir / "sparse", notes, config)
+    return _collect(database, attempt, model_name, work_dir / "sparse", notes, config)
 
 
 def _auto_incremental(
@@ -197,7 +210,7 @@ def _auto_incremental(
     _set_camera(database, first, None, False, config)
     attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=False, progress=progress)
     notes.extend(attempt.notes)
-    num_images = _num_images(database)
+    num_images = len(_mapped_names(database, config))
     results = [(first, attempt, work_dir / "sparse")]
     remap = attempt.registered < config.auto_remap_below * num_images
     best = _largest(attempt.reconstructions)
@@ -234,7 +247,7 @@ def _auto_incremental(
     model_name, chosen, out_dir = _pick(results)
     notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
     logger.info(notes[-1])
-    return _collect(chosen, model_name, out_dir, notes, config)
+    return _collect(database, chosen, model_name, out_dir, notes, config)
 
 
 def _candidates_first_without_prior(config: SfmConfig) -> list[str]:
@@ -278,12 +291,17 @@ def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
             replacement.camera_id = camera_id
             refit.cameras[camera_id] = replacement
         pycolmap.bundle_adjustment(refit, options)
+        _quiet_colmap()
         reconstructions[key] = refit
     errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
     error = float(np.mean(errors)) if errors else float("inf")
     # A refit that diverged (seen once: 1e152 px on a straight road) is simply not this lens.
     return _Attempt(
-        reconstructions, attempt.registered, error if error < REFIT_MAX_ERROR_PX else float("inf"), ()
+        reconstructions,
+        attempt.registered,
+        error if error < REFIT_MAX_ERROR_PX else float("inf"),
+        (),
+        attempt.map_every,
     )
 
 
@@ -298,6 +316,8 @@ def _validate(config: SfmConfig) -> None:
         raise GhostError("--intrinsics needs --camera-model (e.g. PINHOLE for fx,fy,cx,cy)")
     if config.device not in SFM_DEVICES:
         raise GhostError(f"device must be one of {', '.join(SFM_DEVICES)}, got {config.device!r}")
+    if config.map_every < 1:
+        raise GhostError(f"map_every must be at least 1 (1 maps every frame), got {config.map_every}")
 
 
 def _device(config: SfmConfig):
@@ -372,11 +392,42 @@ def _match_and_map(
     fixed: bool,
     progress: Progress | None = None,
 ) -> _Attempt:
+    """Match, then map 1 frame in `map_every`; every frame when that leaves most unregistered
+    (a short or poorly textured unit: too few frames for the mapper to start from)."""
     _match(database, config, progress)
+    attempt = _map_from_either_init(database, image_dir, out_dir, config, fixed, progress)
+    num_mapped = len(_mapped_names(database, config))
+    if attempt.map_every == 1 or attempt.registered >= 0.5 * num_mapped:
+        return attempt
+    every_dir = out_dir.with_name(out_dir.name + "_every")
+    every = _map_from_either_init(
+        database, image_dir, every_dir, replace(config, map_every=1), fixed, progress
+    )
+    note = (
+        f"1 frame in {attempt.map_every} mapped: {attempt.registered}/{num_mapped} registered; "
+        f"every frame mapped: {every.registered}/{_num_images(database)}"
+    )
+    logger.info(note)
+    if every.registered > attempt.registered:
+        shutil.rmtree(out_dir)
+        every_dir.rename(out_dir)
+        return replace(every, notes=attempt.notes + every.notes + (note,))
+    shutil.rmtree(every_dir)
+    return replace(attempt, notes=attempt.notes + (note,))
+
+
+def _map_from_either_init(
+    database: Path,
+    image_dir: Path,
+    out_dir: Path,
+    config: SfmConfig,
+    fixed: bool,
+    progress: Progress | None = None,
+) -> _Attempt:
     if out_dir.exists():
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
-    num_images = _num_images(database)
+    num_images = len(_mapped_names(database, config))
     relaxed_first = config.mapper == "incremental" and config.relaxed_init_first
     attempt = _map(
         database, image_dir, out_dir, config, relaxed=relaxed_first, fixed=fixed, progress=progress
@@ -412,6 +463,97 @@ def _num_images(database: Path) -> int:
         return db.num_images()
     finally:
         db.close()
+
+
+def _all_names(database: Path) -> list[str]:
+    import pycolmap
+
+    db = pycolmap.Database.open(database)
+    try:
+        return sorted(image.name for image in db.read_all_images())
+    finally:
+        db.close()
+
+
+def _mapped_names(database: Path, config: SfmConfig) -> list[str]:
+    """The frames the mapper reconstructs: every `map_every`-th in order, and the last one, so
+    the model spans the unit; `_register_between` adds the others (incremental mapper, units of
+    at least `map_every_from` frames)."""
+    names = _all_names(database)
+    thinned = config.mapper == "incremental" and len(names) >= config.map_every_from
+    step = config.map_every if thinned else 1
+    mapped = names[::step]
+    if names and mapped[-1] != names[-1]:
+        mapped.append(names[-1])
+    return mapped
+
+
+def _register_between(database: Path, attempt: _Attempt, config: SfmConfig) -> tuple[_Attempt, str | None]:
+    """Register the frames the mapper left out (`map_every`) to its models by PnP, camera fixed.
+
+    Each goes to the largest model that takes it (pycolmap's IncrementalMapper: 2D-3D matches
+    through its mapped neighbours, RANSAC, pose refinement) and triangulates its own points; then
+    one global bundle adjustment over all frames (`adjust_after_register`)."""
+    import pycolmap
+
+    _quiet_colmap()
+    mapped = set(_mapped_names(database, replace(config, map_every=attempt.map_every)))
+    db = pycolmap.Database.open(database)
+    try:
+        skipped = sorted(image.image_id for image in db.read_all_images() if image.name not in mapped)
+        if not skipped or not attempt.reconstructions:
+            return attempt, None
+        pipeline = pycolmap.IncrementalPipelineOptions()
+        options = pipeline.get_mapper()
+        options.abs_pose_refine_focal_length = False  # one camera per video: a frame does not move it
+        options.abs_pose_refine_extra_params = False
+        options.num_threads = config.num_threads
+        options.random_seed = config.random_seed
+        triangulation = pipeline.get_triangulation()
+        remaining = list(skipped)
+        for reconstruction in sorted(attempt.reconstructions.values(), key=lambda rec: -rec.num_reg_images()):
+            # The mapper checks the model's camera against the database's (an `auto` refit changes it).
+            for camera in reconstruction.cameras.values():
+                db.update_camera(camera)
+            cache = pycolmap.DatabaseCache.create(db, pycolmap.DatabaseCacheOptions())  # outlives mapper
+            mapper = pycolmap.IncrementalMapper(cache)
+            mapper.begin_reconstruction(reconstruction)
+            left = []
+            for image_id in remaining:
+                if mapper.register_next_image(options, image_id):
+                    # The road just ahead moves fastest through the frame, so its points are mostly
+                    # tracked between neighbouring frames: triangulate them (the height needs them).
+                    mapper.triangulate_image(triangulation, image_id)
+                else:
+                    left.append(image_id)
+            remaining = left
+            if config.adjust_after_register:
+                _adjust_all(mapper, pipeline, options, config)
+            mapper.end_reconstruction(False)
+    finally:
+        db.close()
+    registered = len(skipped) - len(remaining)
+    note = (
+        f"mapped 1 frame in {attempt.map_every}; registered {registered}/{len(skipped)} "
+        "in-between frames to the model by PnP"
+    )
+    logger.info(note)
+    errors = [rec.compute_mean_reprojection_error() for rec in attempt.reconstructions.values()]
+    return replace(
+        attempt, registered=attempt.registered + registered, reprojection_error=float(np.mean(errors))
+    ), note
+
+
+def _adjust_all(mapper, pipeline, options, config: SfmConfig) -> None:
+    """One global bundle adjustment over the mapped and the registered frames together, with the
+    mapper's own global-BA settings: the thinned model's tracks are half as long."""
+    pipeline.ba_global_max_num_iterations = config.ba_global_max_iterations
+    pipeline.ba_refine_focal_length = config.intrinsics is None
+    pipeline.ba_refine_extra_params = config.intrinsics is None
+    options.ba_global_ignore_redundant_points3D = config.ba_global_ignore_redundant_points
+    ba_options = pipeline.get_global_bundle_adjustment()
+    ba_options.print_summary = False
+    mapper.adjust_global_bundle(options, ba_options)
 
 
 def _match(database: Path, config: SfmConfig, progress: Progress | None = None) -> None:
@@ -465,7 +607,7 @@ def _map(
         if fixed:
             options.mapper.bundle_adjustment.refine_focal_length = False
             options.mapper.bundle_adjustment.refine_extra_params = False
-        with _Watcher(progress, Stage.MAP, _num_images(database), lambda: 0):
+        with _Watcher(progress, Stage.MAP, len(_mapped_names(database, config)), lambda: 0):
             reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
     else:
         options = pycolmap.IncrementalPipelineOptions()
@@ -478,6 +620,9 @@ def _map(
         options.ba_global_points_ratio = config.ba_global_points_ratio
         options.ba_global_max_num_iterations = config.ba_global_max_iterations
         options.mapper.ba_global_ignore_redundant_points3D = config.ba_global_ignore_redundant_points
+        mapped = _mapped_names(database, config)
+        if len(mapped) < _num_images(database):
+            options.image_names = mapped
         if relaxed:
             options.mapper.init_min_tri_angle = config.relaxed_init_min_tri_angle
             options.mapper.init_max_forward_motion = config.relaxed_init_max_forward_motion
@@ -493,18 +638,20 @@ def _map(
             registered[0] += 1
 
         # The initial pair registers two frames before the first next-image call.
-        with _Watcher(
-            progress, Stage.MAP, _num_images(database), lambda: registered[0] + 2 if registered[0] else 0
-        ):
+        with _Watcher(progress, Stage.MAP, len(mapped), lambda: registered[0] + 2 if registered[0] else 0):
             reconstructions = pycolmap.incremental_mapping(
                 database, image_dir, out_dir, options, next_image_callback=next_image
             )
+    _quiet_colmap()
     reconstructions = {
         key: rec for key, rec in reconstructions.items() if rec.num_reg_images() >= config.min_model_frames
     }
     registered = sum(rec.num_reg_images() for rec in reconstructions.values())
     errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
-    return _Attempt(reconstructions, registered, float(np.mean(errors)) if errors else float("inf"), ())
+    map_every = config.map_every if len(_mapped_names(database, config)) < _num_images(database) else 1
+    return _Attempt(
+        reconstructions, registered, float(np.mean(errors)) if errors else float("inf"), (), map_every
+    )
 
 
 def _self_calibrate(
@@ -580,8 +727,11 @@ def _largest(reconstructions: dict):
 
 
 def _collect(
-    attempt: _Attempt, model_name: str, sparse_dir: Path, notes: list[str], config: SfmConfig
+    database: Path, attempt: _Attempt, model_name: str, sparse_dir: Path, notes: list[str], config: SfmConfig
 ) -> SfmResult:
+    attempt, note = _register_between(database, attempt, config)
+    if note is not None:
+        notes.append(note)
     ordered = sorted(attempt.reconstructions.items(), key=lambda item: -item[1].num_reg_images())
     models: list[SparseModel] = []
     model_dirs: list[Path] = []

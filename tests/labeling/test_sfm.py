@@ -1,12 +1,14 @@
 """SfM on real footage: the forward-motion KITTI excerpt that COLMAP's default init cannot start."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ghost_tasks import geometry
-from ghost_tasks.config import SfmConfig
+from ghost_tasks.camera_height import estimate_camera_height
+from ghost_tasks.config import HeightConfig, SfmConfig
 from ghost_tasks.errors import GhostError
 from ghost_tasks.progress import ProgressEvent, Stage
 from ghost_tasks.sfm import SfmFailure, reconstruct
@@ -19,12 +21,18 @@ def kitti_centers(path: Path) -> np.ndarray:
     return rows[:, :, 3]
 
 
-@pytest.mark.parametrize("relaxed_first", [True, False], ids=["relaxed-first", "default-then-relaxed"])
-def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first):
+@pytest.mark.parametrize(
+    ("relaxed_first", "thinned"),
+    [(True, False), (False, False), (True, True)],
+    ids=["relaxed-first", "default-then-relaxed", "thinned"],
+)
+def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first, thinned):
     # CI lays ../shared beside the clone; a missing excerpt is a broken set-up, not a skip.
     assert FORWARD.is_dir(), f"real KITTI excerpt missing: {FORWARD}"
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2, relaxed_init_first=relaxed_first)
+    if thinned:  # 51 frames are below map_every_from: thin them anyway, to test the registration
+        config = replace(config, map_every_from=0)
     events = []
     result = reconstruct(FORWARD / "image_l", names, tmp_path, config, events.append)
     assert result.models, result.notes
@@ -32,10 +40,18 @@ def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first):
     finals = {event.stage: (event.done, event.total) for event in events}
     assert finals[Stage.EXTRACT] == (len(names), len(names))
     assert finals[Stage.MATCH][0] == finals[Stage.MATCH][1] > 0
-    assert finals[Stage.MAP][0] >= 0.9 * len(names) and finals[Stage.MAP][1] == len(names)
+    # Thinned, the mapper reconstructs every 2nd frame (and the last); the rest are registered after.
+    mapped = len(names[::2]) + (len(names) - 1) % 2 if thinned else len(names)
+    assert finals[Stage.MAP][0] >= 0.9 * mapped and finals[Stage.MAP][1] == mapped
     assert [event.stage for event in events if event.done == 0][:2] == [Stage.EXTRACT, Stage.MATCH]
     model = result.models[0]
     assert model.num_frames >= 0.9 * len(names)
+    between = [note for note in result.notes if "in-between frames" in note]
+    if thinned:
+        assert between and between[0].startswith(f"mapped 1 frame in 2; registered {len(names) - mapped}/")
+        assert set(range(1, len(names) - 1, 2)) <= set(model.frame_indices.tolist())  # they have poses
+    else:
+        assert not between, result.notes
     # Relaxed first maps once; COLMAP's default init first fails on pure forward motion and retries.
     retried = [note for note in result.notes if "init registered" in note]
     if relaxed_first:
@@ -50,6 +66,44 @@ def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first):
     trajectory_error = np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1)))
     assert trajectory_error < 0.01 * path_length
     assert (tmp_path / "sparse").exists() and result.model_dirs[0].joinpath("images.bin").exists()
+
+
+def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, monkeypatch):
+    """The road just ahead crosses the frame fast, so most of its points are tracked between
+    neighbouring frames only: the in-between frames must triangulate them (issue 10); then the
+    whole model is adjusted once (its tracks are half as long)."""
+    from ghost_tasks import sfm
+
+    adjusted = []
+    real_adjust = sfm._adjust_all
+    monkeypatch.setattr(sfm, "_adjust_all", lambda *args: adjusted.append(1) or real_adjust(*args))
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
+    heights, adjustments = {}, {}
+    for name, every_from in (("every frame", 10**9), ("thinned", 0)):
+        config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2, map_every_from=every_from)
+        [model, *_] = reconstruct(
+            FORWARD / "image_l", names, tmp_path / name.replace(" ", "_"), config
+        ).models
+        heights[name] = estimate_camera_height(model, HeightConfig())
+        adjustments[name] = len(adjusted)
+        adjusted.clear()
+    assert adjustments == {"every frame": 0, "thinned": 1}
+    # measured: 723 road points mapping every frame, 742 thinned, 156 thinned without triangulation
+    assert heights["thinned"].ground_point_count > 0.7 * heights["every frame"].ground_point_count
+    assert len(heights["thinned"].per_frame) >= 0.9 * len(names)
+    assert heights["thinned"].spread < 0.05
+
+
+def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatch):
+    """`auto` may keep a model refit with another lens than the database's camera (issue 10)."""
+    from ghost_tasks import sfm
+
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
+    monkeypatch.setattr(sfm, "_pick", lambda results: results[-1])  # the refit candidate wins
+    config = SfmConfig(num_threads=2, map_every_from=0)
+    result = reconstruct(FORWARD / "image_l", names, tmp_path, config)
+    assert result.camera_model == result.models[0].camera.model == "SIMPLE_RADIAL_FISHEYE"
+    assert result.models[0].num_frames >= 0.9 * len(names), result.notes
 
 
 def test_bad_settings_are_user_errors(tmp_path):
@@ -109,10 +163,22 @@ def test_the_mapper_gets_the_video_settings_of_the_config(tmp_path, monkeypatch)
         seen["options"] = options
         return {}
 
+    names = [f"{index:06d}.png" for index in range(7)]
     monkeypatch.setattr(pycolmap, "incremental_mapping", fake_mapping)
-    monkeypatch.setattr(sfm, "_num_images", lambda database: 0)
+    monkeypatch.setattr(sfm, "_num_images", lambda database: len(names))
+    monkeypatch.setattr(sfm, "_all_names", lambda database: names)
     config = SfmConfig(num_threads=1)
     sfm._map(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
+    assert seen["options"].image_names == []  # a unit shorter than map_every_from: every frame
+    config = replace(config, map_every_from=len(names))
+    sfm._map(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
+    options = seen["options"]
+    # every 2nd frame and the last go to the mapper; _register_between adds the rest
+    assert options.image_names == [names[0], names[2], names[4], names[6]]
+    sfm._map(tmp_path / "db", tmp_path, tmp_path, replace(config, map_every=3), relaxed=True, fixed=False)
+    assert seen["options"].image_names == [names[0], names[3], names[6]]
+    sfm._map(tmp_path / "db", tmp_path, tmp_path, replace(config, map_every=1), relaxed=True, fixed=False)
+    assert seen["options"].image_names == []  # COLMAP's "all"
     options = seen["options"]
     assert options.ba_global_frames_ratio == config.ba_global_frames_ratio
     assert options.ba_global_max_num_iterations == config.ba_global_max_iterations == 20
