@@ -135,6 +135,14 @@ def store_bytes(store_uri: str) -> dict:
 
 
 def peak_rss_bytes() -> int:
+    """This process's peak RSS: Linux's VmHWM, which starts afresh at exec (getrusage's
+    ru_maxrss carries the parent's peak into a child started by fork + exec)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux reports KiB
 
 

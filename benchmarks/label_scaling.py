@@ -3,12 +3,16 @@
 Each case runs in its own process (so peak RSS is that case's) through the product path
 (ingest -> one `label_video_chunk` per work unit -> commit), with its scratch folder
 watched for its peak size:
-- synthetic clips of 150, 300, 600, 1200 frames (640x360) at the default unit length;
+- synthetic clips of 150, 300, 600, 1200 frames (640x360) at the default unit length, each
+  its own road (the renderer centres its turn on the clip's travel); with `--same-road` every
+  shorter case is instead the longest clip cut into consecutive videos of that length, so
+  both sides label the very same frames and only the video length differs;
 - KITTI-03 (300 real frames, native 1242x375) at several unit lengths (`--kitti-units`),
   scored against masks from the ground-truth poses and the 1.65 m height.
 Prints a table and writes benchmarks/results/label_scaling.json.
 
     .venv/bin/python benchmarks/label_scaling.py [--synth-frames 150,300,600,1200] [--kitti-units 100,150,300]
+        [--same-road]
 """
 
 from __future__ import annotations
@@ -17,11 +21,14 @@ import argparse
 import dataclasses
 import json
 import logging
+import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
+import cv2
+import numpy as np
 from common import (
     RESULTS,
     FolderPeak,
@@ -36,8 +43,12 @@ from common import (
 )
 
 
-def run_case(kind: str, frames: int, unit_frames: int | None, threads: int, image_format: str) -> dict:
-    """One labeling run in this process; returns its figures."""
+def run_case(case: dict) -> dict:
+    """One labeling run in this process; returns its figures.
+
+    `case`: kind ("synthetic" | "kitti"), frames, unit_frames (0: default), threads,
+    image_format, and for synthetic cases the source (a video or image folder) and the rendered
+    clip whose masks are its truth, frame `start` of the source being the case's frame 0."""
     from ghost_tasks.config import LabelConfig
     from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_video_chunk
 
@@ -45,19 +56,21 @@ def run_case(kind: str, frames: int, unit_frames: int | None, threads: int, imag
     frames_config = dataclasses.replace(
         base.frames,
         size=None,
-        image_format=image_format,
-        chunk_frames=unit_frames or base.frames.chunk_frames,
+        image_format=case["image_format"],
+        chunk_frames=case["unit_frames"] or base.frames.chunk_frames,
     )
     config = dataclasses.replace(
-        base, frames=frames_config, sfm=dataclasses.replace(base.sfm, num_threads=threads, device="cpu")
+        base,
+        frames=frames_config,
+        sfm=dataclasses.replace(base.sfm, num_threads=case["threads"], device="cpu"),
     )
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
-        if kind == "synthetic":
-            clip = synthetic_clip(work / "clip", frames=frames)
-            source, truth = str(clip / "video.mp4"), clip_truth(clip)
+        if case["kind"] == "synthetic":
+            source = case["source"]
+            truth = shifted(clip_truth(Path(case["truth"])), case["start"], case["frames"])
         else:
-            source, truth = str(kitti_folder(work / "kitti", frames)), kitti_truth(frames)
+            source, truth = str(kitti_folder(work / "kitti", case["frames"])), kitti_truth(case["frames"])
         tempfile.tempdir = str(work / "tmp")  # the units' scratch goes here, watched
         Path(tempfile.tempdir).mkdir()
         store = str(work / "store")
@@ -82,7 +95,7 @@ def run_case(kind: str, frames: int, unit_frames: int | None, threads: int, imag
         sizes = store_bytes(store)
     num = ingest.num_frames
     return {
-        "kind": kind,
+        "kind": case["kind"],
         "frames": num,
         "unit_frames": config.frames.chunk_frames,
         "units": len(ingest.chunks),
@@ -105,6 +118,63 @@ def run_case(kind: str, frames: int, unit_frames: int | None, threads: int, imag
             for chunk, outcome in zip(ingest.chunks, outcomes)
         ],
         **scores,
+    }
+
+
+def shifted(truth: dict[int, np.ndarray], start: int, frames: int) -> dict[int, np.ndarray]:
+    """Truth of source frames start..start+frames-1, keyed by the case's own frame index."""
+    return {index - start: mask for index, mask in truth.items() if start <= index < start + frames}
+
+
+def frame_folder(clip: Path, out: Path, start: int = 0, frames: int | None = None) -> Path:
+    """Frames `start`.. of a rendered clip as a lossless image folder (a video's own frames,
+    so cut pieces and the whole clip ingest the same pixels)."""
+    out.mkdir(parents=True)
+    capture, index = cv2.VideoCapture(str(clip / "video.mp4")), 0
+    while (frame := capture.read())[0]:
+        if index >= start and (frames is None or index < start + frames):
+            cv2.imwrite(str(out / f"{index - start:06d}.png"), frame[1])
+        index += 1
+    capture.release()
+    return out
+
+
+def combined(rows: list[dict]) -> dict:
+    """Several videos as one case: times and bytes summed, peaks the largest, IoU over all frames."""
+    frames = sum(row["frames"] for row in rows)
+    scored = sum(row["ok_with_truth"] for row in rows)
+    stage_names = {stage for row in rows for stage in row["stage_seconds_per_frame"]}
+
+    def weighted(key: str) -> float:
+        return sum(row[key] * row["ok_with_truth"] for row in rows) / max(scored, 1)
+
+    return {
+        "kind": rows[0]["kind"],
+        "frames": frames,
+        "videos": len(rows),
+        "unit_frames": rows[0]["unit_frames"],
+        "units": sum(row["units"] for row in rows),
+        "seconds": sum(row["seconds"] for row in rows),
+        "seconds_per_frame": sum(row["seconds"] for row in rows) / frames,
+        "stage_seconds_per_frame": {
+            stage: sum(row["stage_seconds_per_frame"].get(stage, 0.0) * row["frames"] for row in rows)
+            / frames
+            for stage in sorted(stage_names)
+        },
+        "peak_rss_bytes": max(row["peak_rss_bytes"] for row in rows),
+        "peak_scratch_bytes": max(row["peak_scratch_bytes"] for row in rows),
+        "store_bytes_per_frame": sum(row["store_bytes_per_frame"] * row["frames"] for row in rows) / frames,
+        "frame_bytes_per_frame": sum(row["frame_bytes_per_frame"] * row["frames"] for row in rows) / frames,
+        "camera_models": sorted({name for row in rows for name in row["camera_models"]}),
+        "units_detail": [unit for row in rows for unit in row["units_detail"]],
+        "mean_iou": weighted("mean_iou"),
+        "p10_iou": min(row["p10_iou"] for row in rows),
+        "ok_with_truth": scored,
+        "frames_with_truth": sum(row["frames_with_truth"] for row in rows),
+        "yield": scored / max(sum(row["frames_with_truth"] for row in rows), 1),
+        "frames_labeled": sum(row["frames_labeled"] for row in rows),
+        "frames_unique": sum(row["frames_unique"] for row in rows),
+        "pieces": rows,
     }
 
 
@@ -132,21 +202,37 @@ def frame_bytes_720p(work: Path) -> dict:
     return out
 
 
-def in_subprocess(kind: str, frames: int, unit_frames: int | None, threads: int, image_format: str) -> dict:
-    command = [
-        sys.executable,
-        __file__,
-        "--case",
-        kind,
-        str(frames),
-        str(unit_frames or 0),
-        str(threads),
-        image_format,
-    ]
+def in_subprocess(case: dict) -> dict:
+    command = [sys.executable, __file__, "--case", json.dumps(case)]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
-        raise RuntimeError(f"case {kind} {frames} failed:\n{done.stderr[-3000:]}")
+        raise RuntimeError(f"case {case} failed:\n{done.stderr[-3000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def synthetic_rows(
+    lengths: list[int], same_road: bool, work: Path, common_case: dict
+) -> list[tuple[str, dict]]:
+    """One row per clip length: its own rendered road, or (`same_road`) pieces of the longest."""
+    rows = []
+    if not same_road:
+        for frames in lengths:
+            clip = synthetic_clip(work / f"clip{frames}", frames=frames)
+            case = common_case | {"source": str(clip / "video.mp4"), "truth": str(clip)}
+            rows.append((f"synthetic {frames}", in_subprocess(case | {"frames": frames, "start": 0})))
+        return rows
+    longest = max(lengths)
+    clip = synthetic_clip(work / f"clip{longest}", frames=longest)
+    for frames in lengths:
+        pieces = []
+        for start in range(0, longest - frames + 1, frames):
+            folder = frame_folder(clip, work / f"piece{frames}-{start}", start, frames)
+            case = common_case | {"source": str(folder), "truth": str(clip)}
+            pieces.append(in_subprocess(case | {"frames": frames, "start": start}))
+            shutil.rmtree(folder)
+        name = f"{longest}-road as {len(pieces)}x{frames}" if len(pieces) > 1 else f"{longest}-road whole"
+        rows.append((name, combined(pieces) if len(pieces) > 1 else pieces[0]))
+    return rows
 
 
 def show(name: str, row: dict) -> None:
@@ -173,13 +259,17 @@ def show(name: str, row: dict) -> None:
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--case":
         logging.basicConfig(level=logging.WARNING)
-        kind, frames, unit, threads, image_format = sys.argv[2:7]
-        print(json.dumps(run_case(kind, int(frames), int(unit) or None, int(threads), image_format)))
+        print(json.dumps(run_case(json.loads(sys.argv[2]))))
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synth-frames", default="150,300,600,1200")
     parser.add_argument(
         "--synth-unit", type=int, default=0, help="unit length for the synthetic clips (0: default)"
+    )
+    parser.add_argument(
+        "--same-road",
+        action="store_true",
+        help="cut the longest synthetic clip into videos of each shorter length (same frames)",
     )
     parser.add_argument("--kitti-units", default="100,150,300", help="KITTI-03 unit lengths ('' to skip)")
     parser.add_argument("--kitti-frames", type=int, default=300)
@@ -192,12 +282,17 @@ def main() -> None:
         "synthetic": [],
         "kitti_03": [],
     }
-    for frames in [int(value) for value in args.synth_frames.split(",") if value]:
-        row = in_subprocess("synthetic", frames, args.synth_unit or None, args.threads, args.frame_format)
-        results["synthetic"].append(row)
-        show(f"synthetic {frames}", row)
+    common_case = {"unit_frames": args.synth_unit, "threads": args.threads, "image_format": args.frame_format}
+    lengths = [int(value) for value in args.synth_frames.split(",") if value]
+    with tempfile.TemporaryDirectory() as scratch:
+        for name, row in synthetic_rows(
+            lengths, args.same_road, Path(scratch), common_case | {"kind": "synthetic"}
+        ):
+            results["synthetic"].append(row)
+            show(name, row)
     for unit in [int(value) for value in args.kitti_units.split(",") if value]:
-        row = in_subprocess("kitti", args.kitti_frames, unit, args.threads, args.frame_format)
+        case = common_case | {"kind": "kitti", "frames": args.kitti_frames, "unit_frames": unit, "start": 0}
+        row = in_subprocess(case)
         results["kitti_03"].append(row)
         show(f"kitti_03 unit {unit}", row)
     if len(results["synthetic"]) > 1:
@@ -205,8 +300,10 @@ def main() -> None:
         results["per_frame_ratio_longest_vs_shortest"] = (
             last["seconds_per_frame"] / first["seconds_per_frame"]
         )
+        shortest = first.get("videos", 1)
+        what = f"as {shortest} videos of {first['frames'] // shortest}" if shortest > 1 else "frames"
         print(
-            f"per-frame time {last['frames']} vs {first['frames']} frames: "
+            f"per-frame time {last['frames']} frames as one video vs {first['frames']} {what}: "
             f"{results['per_frame_ratio_longest_vs_shortest']:.2f}x"
         )
     with tempfile.TemporaryDirectory() as scratch:

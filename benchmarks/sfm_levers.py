@@ -6,6 +6,10 @@ measure, not guess"). The baseline is the bare paper recipe (COLMAP defaults + t
 1000 features, ratio 0.7, 30 inliers). Prints each figure, writes benchmarks/results/sfm_levers.json.
 
     .venv/bin/python benchmarks/sfm_levers.py [--frames 150] [--threads 2]
+    # one 360-frame unit of the 1200-frame clip, this release's mapper vs its levers:
+    .venv/bin/python benchmarks/sfm_levers.py --clip-frames 1200 --start 590 --frames 360 --skip-bare \
+        --variants release,release_refinements_1,release_ftol_1e-4,release_prune_gain_0.2,\
+release_ratio_2,release_local_refinements_1,release_thinned_2
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import time
 from pathlib import Path
 
 import cv2
+import numpy as np
 from common import RESULTS, synthetic_clip
 
 from ghost_tasks.config import SfmConfig
@@ -29,11 +34,13 @@ RELAXED_INIT = {
 }
 
 
-def decode(clip: Path, out: Path) -> list[str]:
+def decode(clip: Path, out: Path, start: int = 0, frames: int | None = None) -> list[str]:
+    """Frames start..start+frames-1 of the clip as PNG files (named by their clip index)."""
     out.mkdir()
     capture, index = cv2.VideoCapture(str(clip / "video.mp4")), 0
     while (frame := capture.read())[0]:
-        cv2.imwrite(str(out / f"{index:06d}.png"), frame[1])
+        if index >= start and (frames is None or index < start + frames):
+            cv2.imwrite(str(out / f"{index:06d}.png"), frame[1])
         index += 1
     return sorted(path.name for path in out.iterdir())
 
@@ -117,9 +124,62 @@ def mapping(
     return {"map_s": seconds, "models": sorted(models, key=lambda model: -model["frames"])}, reconstructions
 
 
+RELEASE = {
+    "mapper.ba_global_ignore_redundant_points3D": PAPER.ba_global_ignore_redundant_points,
+    "ba_global_max_num_iterations": PAPER.ba_global_max_iterations,
+}
+RELEASE_LEVERS = {  # measured on top of RELEASE; "ratio" is the global-BA growth ratio
+    "refinements_1": {"ba_global_max_refinements": 1},
+    "ftol_1e-4": {"ba_global_function_tolerance": 1e-4},
+    "prune_gain_0.2": {"mapper.ba_global_prune_points_min_coverage_gain": 0.2},
+    "ratio_2": {"ratio": 2.0},
+    "local_refinements_1": {"ba_local_max_refinements": 1},
+}
+
+
+def truth_centres(clip: Path, names: list[str]) -> dict[str, np.ndarray]:
+    """True camera centres of the mapped frames (the clip's poses.txt, KITTI format)."""
+    poses = np.loadtxt(clip / "poses.txt").reshape(-1, 3, 4)
+    return {name: poses[int(Path(name).stem), :, 3] for name in names}
+
+
+def register_between(
+    database: Path, reconstructions: dict, truth: dict[str, np.ndarray], threads: int
+) -> dict:
+    """`sfm._register_between` on a thinned mapping: its time, and the camera-centre error of
+    the mapped and the registered frames after a similarity alignment to the truth."""
+    from ghost_tasks import geometry
+    from ghost_tasks.sfm import _Attempt, _register_between
+
+    attempt = _Attempt(reconstructions, 0, 0.0, (), PAPER.map_every)
+    mapped = {
+        image.name for rec in reconstructions.values() for image in rec.images.values() if image.has_pose
+    }
+    started = time.perf_counter()
+    _register_between(database, attempt, SfmConfig(map_every_from=0, num_threads=threads))
+    seconds = time.perf_counter() - started
+    rec = max(reconstructions.values(), key=lambda rec: rec.num_reg_images())
+    images = [image for image in rec.images.values() if image.has_pose]
+    estimated = np.array([image.projection_center() for image in images])
+    true = np.array([truth[image.name] for image in images])
+    scale, rotation, translation = geometry.umeyama_similarity(estimated, true)
+    error = np.linalg.norm(scale * estimated @ rotation.T + translation - true, axis=1)
+    was_mapped = np.array([image.name in mapped for image in images])
+    return {
+        "register_s": seconds,
+        "frames_after_registration": len(images),
+        "centre_error_m_mapped_median": float(np.median(error[was_mapped])),
+        "centre_error_m_registered_median": float(np.median(error[~was_mapped]))
+        if (~was_mapped).any()
+        else None,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=150)
+    parser.add_argument("--frames", type=int, default=150, help="frames mapped")
+    parser.add_argument("--clip-frames", type=int, default=0, help="frames rendered (0: --frames)")
+    parser.add_argument("--start", type=int, default=0, help="first rendered frame mapped")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument(
         "--variants", default="", help="comma-separated mapping variants to run (default: all)"
@@ -134,13 +194,13 @@ def main() -> None:
     from ghost_tasks.sfm import _refit  # the factory's own refit, on the mapped model
 
     pycolmap.logging.minloglevel = 2
-    results: dict = {"settings": {"frames": args.frames, "threads": args.threads}}
+    results: dict = {"settings": {key: str(value) for key, value in vars(args).items()}}
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
-        clip = synthetic_clip(work / "clip", frames=args.frames)
+        clip = synthetic_clip(work / "clip", frames=args.clip_frames or args.frames)
         results["true_focal_px"] = json.loads((clip / "truth.json").read_text())["camera"]["params"][0]
         images = work / "frames"
-        names = decode(clip, images)
+        names = decode(clip, images, args.start, args.frames)
         bare_db, fast_db = work / "bare.db", work / "fast.db"
         if not args.skip_bare:
             results["bare_features"] = extract_and_match(
@@ -163,6 +223,18 @@ def main() -> None:
             "ba_ratio_1.4_relaxed_init_global_iter_20": (1.4, True, {"ba_global_max_num_iterations": 20}),
             "ba_ratio_1.4_relaxed_init_local_images_4": (1.4, True, {"mapper.ba_local_num_images": 4}),
         }
+        # This release's mapper (SfmConfig), then one more lever at a time on top of it.
+        release = (PAPER.ba_global_frames_ratio, True, RELEASE)
+        variants["release"] = release
+        for name, extra in RELEASE_LEVERS.items():
+            lever = dict(extra)
+            variants[f"release_{name}"] = (lever.pop("ratio", release[0]), True, RELEASE | lever)
+        thinned = names[:: PAPER.map_every] + names[-1:] * ((len(names) - 1) % PAPER.map_every > 0)
+        variants[f"release_thinned_{PAPER.map_every}"] = (
+            release[0],
+            True,
+            RELEASE | {"image_names": thinned},
+        )
         if args.variants:
             variants = {name: variants[name] for name in args.variants.split(",")}
         mapped = {}
@@ -170,6 +242,10 @@ def main() -> None:
             results[f"map_{name}"], mapped[name] = mapping(
                 fast_db, images, work / name, args.threads, ratio, relaxed, extra
             )
+            if "image_names" in extra:  # thinned: the factory's own registration of the rest
+                results[f"map_{name}"] |= register_between(
+                    fast_db, mapped[name], truth_centres(clip, names), args.threads
+                )
             print(name, json.dumps(results[f"map_{name}"]), flush=True)
         from ghost_tasks.sfm import _Attempt
 
