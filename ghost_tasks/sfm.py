@@ -41,6 +41,7 @@ logger = logging.getLogger(__name__)
 PROGRESS_INTERVAL_S = 10.0  # issue 10: progress at least every 30 s during SfM
 REFIT_MAX_ITERATIONS = 30  # bundle adjustment of an `auto` candidate on the mapped model
 REFIT_MAX_ERROR_PX = 100.0  # a refit worse than this diverged
+RETRY_BELOW = 0.5  # a mapping that registers under this share of its frames is tried another way
 
 
 class SfmFailure(GhostError):
@@ -397,7 +398,7 @@ def _match_and_map(
     _match(database, config, progress)
     attempt = _map_from_either_init(database, image_dir, out_dir, config, fixed, progress)
     num_mapped = len(_mapped_names(database, config))
-    if attempt.map_every == 1 or attempt.registered >= 0.5 * num_mapped:
+    if attempt.map_every == 1 or attempt.registered >= RETRY_BELOW * num_mapped:
         return attempt
     every_dir = out_dir.with_name(out_dir.name + "_every")
     every = _map_from_either_init(
@@ -407,13 +408,7 @@ def _match_and_map(
         f"1 frame in {attempt.map_every} mapped: {attempt.registered}/{num_mapped} registered; "
         f"every frame mapped: {every.registered}/{_num_images(database)}"
     )
-    logger.info(note)
-    if every.registered > attempt.registered:
-        shutil.rmtree(out_dir)
-        every_dir.rename(out_dir)
-        return replace(every, notes=attempt.notes + every.notes + (note,))
-    shutil.rmtree(every_dir)
-    return replace(attempt, notes=attempt.notes + (note,))
+    return _keep_more_registered(attempt, out_dir, every, every_dir, note)
 
 
 def _map_from_either_init(
@@ -432,7 +427,7 @@ def _map_from_either_init(
     attempt = _map(
         database, image_dir, out_dir, config, relaxed=relaxed_first, fixed=fixed, progress=progress
     )
-    if config.mapper == "incremental" and attempt.registered < 0.5 * num_images:
+    if config.mapper == "incremental" and attempt.registered < RETRY_BELOW * num_images:
         retry_dir = out_dir.with_name(out_dir.name + "_retry")
         if retry_dir.exists():
             shutil.rmtree(retry_dir)
@@ -445,14 +440,21 @@ def _map_from_either_init(
             f"{first} init registered {attempt.registered}/{num_images} frames; "
             f"{second} init registered {retry.registered}"
         )
-        logger.info(note)
-        if retry.registered > attempt.registered:
-            shutil.rmtree(out_dir)
-            retry_dir.rename(out_dir)
-            return replace(retry, notes=retry.notes + (note,))
-        shutil.rmtree(retry_dir)
-        return replace(attempt, notes=attempt.notes + (note,))
+        return _keep_more_registered(attempt, out_dir, retry, retry_dir, note)
     return attempt
+
+
+def _keep_more_registered(
+    first: _Attempt, first_dir: Path, second: _Attempt, second_dir: Path, note: str
+) -> _Attempt:
+    """Of two mappings, the one that registered more frames, left in `first_dir`, with `note`."""
+    logger.info(note)
+    if second.registered > first.registered:
+        shutil.rmtree(first_dir)
+        second_dir.rename(first_dir)
+        return replace(second, notes=second.notes + (note,))
+    shutil.rmtree(second_dir)
+    return replace(first, notes=first.notes + (note,))
 
 
 def _num_images(database: Path) -> int:
