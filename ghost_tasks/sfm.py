@@ -211,7 +211,7 @@ def _auto_incremental(
     _set_camera(database, first, None, False, config)
     attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=False, progress=progress)
     notes.extend(attempt.notes)
-    num_images = len(_mapped_names(database, config))
+    num_images = len(_mapped_names(database, replace(config, map_every=attempt.map_every)))  # it was given
     results = [(first, attempt, work_dir / "sparse")]
     remap = attempt.registered < config.auto_remap_below * num_images
     best = _largest(attempt.reconstructions)
