@@ -601,6 +601,8 @@ def _map(
 ) -> _Attempt:
     import pycolmap
 
+    mapped = _mapped_names(database, config)
+    thinned = len(mapped) < _num_images(database)
     if config.mapper == "global":
         options = pycolmap.GlobalPipelineOptions()
         options.num_threads = config.num_threads
@@ -609,7 +611,7 @@ def _map(
         if fixed:
             options.mapper.bundle_adjustment.refine_focal_length = False
             options.mapper.bundle_adjustment.refine_extra_params = False
-        with _Watcher(progress, Stage.MAP, len(_mapped_names(database, config)), lambda: 0):
+        with _Watcher(progress, Stage.MAP, len(mapped), lambda: 0):
             reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
     else:
         options = pycolmap.IncrementalPipelineOptions()
@@ -622,8 +624,7 @@ def _map(
         options.ba_global_points_ratio = config.ba_global_points_ratio
         options.ba_global_max_num_iterations = config.ba_global_max_iterations
         options.mapper.ba_global_ignore_redundant_points3D = config.ba_global_ignore_redundant_points
-        mapped = _mapped_names(database, config)
-        if len(mapped) < _num_images(database):
+        if thinned:
             options.image_names = mapped
         if relaxed:
             options.mapper.init_min_tri_angle = config.relaxed_init_min_tri_angle
@@ -650,9 +651,12 @@ def _map(
     }
     registered = sum(rec.num_reg_images() for rec in reconstructions.values())
     errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
-    map_every = config.map_every if len(_mapped_names(database, config)) < _num_images(database) else 1
     return _Attempt(
-        reconstructions, registered, float(np.mean(errors)) if errors else float("inf"), (), map_every
+        reconstructions,
+        registered,
+        float(np.mean(errors)) if errors else float("inf"),
+        (),
+        config.map_every if thinned else 1,
     )
 
 
