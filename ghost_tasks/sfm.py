@@ -267,6 +267,22 @@ def _pick(results: list):
     return min(eligible, key=lambda result: result[1].reprojection_error)
 
 
+def _adjust_whole(reconstruction, options) -> None:
+    """What `pycolmap.bundle_adjustment` does (all registered images, two poses fix the gauge),
+    without its controller, which turns COLMAP's INFO log back on and prints a heading."""
+    import pycolmap
+
+    config = pycolmap.BundleAdjustmentConfig()
+    image_ids = reconstruction.reg_image_ids()
+    for image_id in image_ids:
+        config.add_image(image_id)
+    if len(image_ids) >= 2:
+        config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    pycolmap.ObservationManager(reconstruction).filter_observations_with_negative_depth()
+    pycolmap.create_default_bundle_adjuster(options, config, reconstruction).solve()
+    reconstruction.update_point_3d_errors()
+
+
 def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
     """The same poses and points under another camera model, refined by bundle adjustment."""
     import pycolmap
@@ -291,8 +307,7 @@ def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
             )
             replacement.camera_id = camera_id
             refit.cameras[camera_id] = replacement
-        pycolmap.bundle_adjustment(refit, options)
-        _quiet_colmap()
+        _adjust_whole(refit, options)
         reconstructions[key] = refit
     errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
     error = float(np.mean(errors)) if errors else float("inf")

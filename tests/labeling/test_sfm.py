@@ -94,8 +94,9 @@ def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, mo
     assert heights["thinned"].spread < 0.05
 
 
-def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatch):
-    """`auto` may keep a model refit with another lens than the database's camera (issue 10)."""
+def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatch, capfd):
+    """`auto` may keep a model refit with another lens than the database's camera (issue 10);
+    the refits, mapping and registration leave COLMAP's INFO log off (ghost's log is not DEBUG)."""
     from ghost_tasks import sfm
 
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
@@ -104,6 +105,8 @@ def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatc
     result = reconstruct(FORWARD / "image_l", names, tmp_path, config)
     assert result.camera_model == result.models[0].camera.model == "SIMPLE_RADIAL_FISHEYE"
     assert result.models[0].num_frames >= 0.9 * len(names), result.notes
+    colmap_info = [line for line in capfd.readouterr().err.splitlines() if line.startswith("I2")]
+    assert colmap_info == []
 
 
 def test_bad_settings_are_user_errors(tmp_path):
