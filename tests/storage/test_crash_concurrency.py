@@ -59,7 +59,10 @@ def crash_trials(make_uri, trials: int, seed: int, env: dict | None = None) -> N
         writer.send_signal(signal.SIGKILL)
         writer.wait()
         # Mid-write only if the kill landed before the writer said "done" (not merely before exit).
-        interrupted += writer.returncode == -signal.SIGKILL and "done" not in writer.stdout.read()
+        mid_write = writer.returncode == -signal.SIGKILL and "done" not in writer.stdout.read()
+        interrupted += mid_write
+        if not mid_write:  # writes run faster now than under the calibration's load: aim earlier
+            duration /= 2
         store = storage.open_store(uri)
         assert_all_or_nothing(store, videos)
 
