@@ -16,7 +16,9 @@ frames 0-249 have the 5 s (50-frame) future a truth mask needs. Training labels 
     .venv/bin/python benchmarks/learn_real.py --epochs 1 --kitti-train-frames 70 \\
         --kitti-test 130:134 --synth-frames 70 --skip-udacity --skip-forward --size 160x64   # smoke
 Prints a table and writes benchmarks/results/learn_real.json. `--work DIR` keeps the store,
-so a second run (another --stationary / --photometric) reuses the labels.
+so a second run (another --stationary / --photometric) reuses the labels. `--ablations --seeds
+0,1` trains each variant once per seed (seed by seed, the JSON rewritten after every run) and
+prints each variant's Soft IoU over the seeds: one random-init run does not decide a default.
 """
 
 from __future__ import annotations
@@ -171,6 +173,7 @@ def train_and_score(
         max_steps=args.max_steps,
         statuses=variant["statuses"],
         photometric=variant["photometric"],
+        seed=variant["seed"],
     )
     started = time.perf_counter()
     result = train(config, progress=False)
@@ -239,6 +242,9 @@ def main() -> None:
     parser.add_argument("--max-steps", type=int, default=None, help="cap batches per epoch (smoke runs)")
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads")
     parser.add_argument(
+        "--seeds", default=str(TrainConfig.seed), help="comma list: each variant once per seed"
+    )
+    parser.add_argument(
         "--stationary", action="store_true", help="also train on stationary frames (empty masks)"
     )
     parser.add_argument(
@@ -281,16 +287,6 @@ def main() -> None:
             **base,
             "photometric": 0.0 if args.photometric > 0 else TrainConfig.photometric,
         }
-    runs = {}
-    for name, variant in variants.items():
-        run_dir = work / "runs" / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-        runs[name] = train_and_score(args, store, truth_dir, run_dir, variant)
-        print(
-            f"\n{name}: statuses {','.join(variant['statuses'])}, photometric {variant['photometric']}, "
-            f"{args.epochs} epochs at {args.size}, train {runs[name]['train_seconds']:.0f}s"
-        )
-        print("\n".join(table(runs[name], diagnostic)), flush=True)
-
     results = {
         "settings": {
             key: str(value) if isinstance(value, Path) else value for key, value in vars(args).items()
@@ -300,12 +296,58 @@ def main() -> None:
         "label_seconds": label_seconds,
         "truth_frames": truth_frames,
         "diagnostic_mean_mask_above_eps": diagnostic,
-        "runs": runs,
-        "total_seconds": time.perf_counter() - started,
+        "runs": {},
     }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(results, indent=2, default=str))
+    # Seed by seed, so an interrupted sweep keeps every variant of the seeds it finished.
+    for seed in [int(value) for value in args.seeds.split(",")]:
+        for name, variant in variants.items():
+            run_dir = work / "runs" / f"{name}-seed{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+            run = train_and_score(args, store, truth_dir, run_dir, variant | {"seed": seed})
+            results["runs"][f"{name}/seed{seed}"] = run
+            print(
+                f"\n{name} (seed {seed}): statuses {','.join(variant['statuses'])}, "
+                f"photometric {variant['photometric']}, {args.epochs} epochs at {args.size}, "
+                f"train {run['train_seconds']:.0f}s"
+            )
+            print("\n".join(table(run, diagnostic)), flush=True)
+            write_results(args.json, results, started)
+    results["over_seeds"] = over_seeds(results["runs"])
+    for name, figures in results["over_seeds"].items():
+        print(
+            f"{name}: "
+            + ", ".join(
+                f"{video} {value['mean']:.3f} ({value['min']:.3f}-{value['max']:.3f})"
+                for video, value in figures.items()
+            )
+            + f" over {len(next(iter(figures.values()))['values'])} seed(s)"
+        )
+    write_results(args.json, results, started)
     print(f"wrote {args.json} ({results['total_seconds']:.0f}s in all; work folder {work})")
+
+
+def over_seeds(runs: dict[str, dict]) -> dict[str, dict[str, dict]]:
+    """Per variant and held-out clip (and `all`): the Soft IoU's mean, min and max over seeds."""
+    scores: dict[str, dict[str, list[float]]] = {}
+    for key, run in runs.items():
+        summary = run["evaluation"]
+        per_clip = {video: values["soft_iou"] for video, values in summary["per_video"].items()}
+        for video, value in (per_clip | {"all": summary["soft_iou"]}).items():
+            scores.setdefault(key.split("/")[0], {}).setdefault(video, []).append(value)
+    return {
+        name: {
+            video: {"mean": float(np.mean(values)), "min": min(values), "max": max(values), "values": values}
+            for video, values in clips.items()
+        }
+        for name, clips in scores.items()
+    }
+
+
+def write_results(path: Path, results: dict, started: float) -> None:
+    results["total_seconds"] = time.perf_counter() - started
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(".json.partial")
+    partial.write_text(json.dumps(results, indent=2, default=str))
+    partial.replace(path)  # whole or not at all
 
 
 if __name__ == "__main__":

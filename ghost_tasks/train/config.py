@@ -37,7 +37,7 @@ class TrainConfig:
     # Never flips: the driving side is part of the path.
     photometric: float = 0.2
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
-    seed: int = 0  # shuffling and jitter
+    seed: int = 0  # initial weights (from scratch), shuffling and jitter
     skip_damaged: bool = False  # not in the paper: a damaged shard stops training with its name unless set
     # Label statuses trained on. The paper discards only null frames; a `stationary` frame has no
     # mask in the store and trains as an empty one ("do not move"). Default ok only: see

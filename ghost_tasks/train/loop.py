@@ -132,6 +132,7 @@ def _model_and_optimizer(
 
     # Finetuning and resuming overwrite every weight, so ImageNet weights would be looked up for nothing.
     model_config = replace(config.model, pretrained=config.model.pretrained and not (resumed or config.init))
+    torch.manual_seed(config.seed)  # a from-scratch init is part of what a seed reproduces
     model = build_model(model_config)
     if config.init and not resumed:
         init = load_checkpoint(config.init)

@@ -264,3 +264,27 @@ def test_statuses_reach_the_training_data(tmp_path):
         )
     )
     assert run.metrics["train_images"] == 11
+
+
+def test_the_seed_decides_the_initial_weights(store_uri, tmp_path, monkeypatch):
+    """Runs from scratch with one seed start from the same weights, so seeds name repeatable runs."""
+    import ghost_tasks.train.loop as loop
+
+    real_step = loop.train_step
+
+    def weights_at_first_step(seed: int, run_dir: Path) -> dict[str, torch.Tensor]:
+        seen: list[dict[str, torch.Tensor]] = []
+
+        def spy(model, *args, **kwargs):
+            if not seen:
+                seen.append({name: value.detach().clone() for name, value in model.state_dict().items()})
+            return real_step(model, *args, **kwargs)
+
+        monkeypatch.setattr(loop, "train_step", spy)
+        train(tiny_config(store_uri, run_dir, seed=seed, epochs=1, max_steps=1))
+        return seen[0]
+
+    same, again, other = (weights_at_first_step(seed, tmp_path / str(i)) for i, seed in enumerate((0, 0, 1)))
+    floats = [name for name in same if same[name].is_floating_point()]
+    assert all(torch.equal(same[name], again[name]) for name in floats)
+    assert not all(torch.equal(same[name], other[name]) for name in floats)
