@@ -6,8 +6,10 @@ measures the product path: ingest, work units, SfM, height, masks, QC and storag
 
 from __future__ import annotations
 
+import hashlib
 import os
 import resource
+import shutil
 import sys
 import threading
 import time
@@ -29,11 +31,24 @@ KITTI_K = (721.5377, 721.5377, 609.5593, 172.854)  # K.txt, rectified pinhole
 RESULTS = ROOT / "benchmarks" / "results"
 
 
-def synthetic_clip(out: Path, **settings) -> Path:
-    """A rendered clip folder (video.mp4, masks/<frame>.png truth); see `ghost synth`."""
+def synthetic_clip(out: Path, cache: Path | None = None, **settings) -> Path:
+    """A rendered clip folder (video.mp4, masks/<frame>.png truth); see `ghost synth`.
+
+    With `cache`, the clip is kept there under its settings and reused (a 1200-frame clip takes
+    minutes to render); it is renamed into place only once whole."""
     from ghost_tasks.synth import SynthConfig, write_synthetic_clip
 
-    return write_synthetic_clip(out, SynthConfig(**settings), progress=False)
+    config = SynthConfig(**settings)
+    if cache is None:
+        return write_synthetic_clip(out, config, progress=False)
+    kept = cache / hashlib.sha256(repr(config).encode()).hexdigest()[:16]
+    if not kept.is_dir():
+        cache.mkdir(parents=True, exist_ok=True)
+        partial = kept.with_name(kept.name + ".partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        write_synthetic_clip(partial, config, progress=False)
+        partial.rename(kept)
+    return kept
 
 
 def clip_truth(clip_dir: Path) -> dict[int, np.ndarray]:

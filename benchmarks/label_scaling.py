@@ -12,7 +12,7 @@ watched for its peak size:
 Prints a table and writes benchmarks/results/label_scaling.json.
 
     .venv/bin/python benchmarks/label_scaling.py [--synth-frames 150,300,600,1200] [--kitti-units 100,150,300]
-        [--same-road]
+        [--same-road] [--clips DIR]
 """
 
 from __future__ import annotations
@@ -211,18 +211,18 @@ def in_subprocess(case: dict) -> dict:
 
 
 def synthetic_rows(
-    lengths: list[int], same_road: bool, work: Path, common_case: dict
+    lengths: list[int], same_road: bool, work: Path, common_case: dict, cache: Path | None
 ) -> list[tuple[str, dict]]:
     """One row per clip length: its own rendered road, or (`same_road`) pieces of the longest."""
     rows = []
     if not same_road:
         for frames in lengths:
-            clip = synthetic_clip(work / f"clip{frames}", frames=frames)
+            clip = synthetic_clip(work / f"clip{frames}", cache, frames=frames)
             case = common_case | {"source": str(clip / "video.mp4"), "truth": str(clip)}
             rows.append((f"synthetic {frames}", in_subprocess(case | {"frames": frames, "start": 0})))
         return rows
     longest = max(lengths)
-    clip = synthetic_clip(work / f"clip{longest}", frames=longest)
+    clip = synthetic_clip(work / f"clip{longest}", cache, frames=longest)
     for frames in lengths:
         pieces = []
         for start in range(0, longest - frames + 1, frames):
@@ -274,6 +274,9 @@ def main() -> None:
     parser.add_argument("--kitti-units", default="100,150,300", help="KITTI-03 unit lengths ('' to skip)")
     parser.add_argument("--kitti-frames", type=int, default=300)
     parser.add_argument("--frame-format", default="jpeg")
+    parser.add_argument(
+        "--clips", type=Path, default=None, help="keep the rendered clips here and reuse them"
+    )
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, default=RESULTS / "label_scaling.json")
     args = parser.parse_args()
@@ -286,7 +289,7 @@ def main() -> None:
     lengths = [int(value) for value in args.synth_frames.split(",") if value]
     with tempfile.TemporaryDirectory() as scratch:
         for name, row in synthetic_rows(
-            lengths, args.same_road, Path(scratch), common_case | {"kind": "synthetic"}
+            lengths, args.same_road, Path(scratch), common_case | {"kind": "synthetic"}, args.clips
         ):
             results["synthetic"].append(row)
             show(name, row)
