@@ -20,6 +20,7 @@ from ghost_tasks.config import FramesConfig, LabelConfig
 from ghost_tasks.errors import GhostError, InputError, StorageFull
 from ghost_tasks.frames import Chunk, plan_chunks, read_frames
 from ghost_tasks.labeling import label_chunk
+from ghost_tasks.memory import release_freed_heap
 from ghost_tasks.progress import Progress, ProgressEvent, Stage, no_progress
 from ghost_tasks.qc import STATUSES, summarize
 
@@ -208,7 +209,6 @@ def label_video_chunk(
     A chunk an earlier (failed or killed) run already staged in this store is reused when the
     store confirms its shard intact; `reuse_staged=False` labels it again regardless."""
     from storage import open_store
-    from storage.schema import LabelRow
 
     store = open_store(store_uri)
     if reuse_staged:
@@ -221,8 +221,21 @@ def label_video_chunk(
                 "%s chunk %d: reusing staged shard %s", video_id, chunk.chunk_index, outcome.shard_uri
             )
             return outcome
-    started = time.perf_counter()
     _check_scratch(store.frame_bytes(video_id, chunk.start, chunk.stop), chunk)
+    try:
+        return _label_unit(store, video_id, chunk, num_frames, config, progress)
+    finally:  # one unit's peak memory, however many units one process labels (issue 10)
+        release_freed_heap()
+
+
+def _label_unit(
+    store, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress
+) -> ChunkOutcome:
+    """SfM, heights, masks and the staged shard of one unit; its arrays and models are freed
+    when this returns, before the caller trims the heap."""
+    from storage.schema import LabelRow
+
+    started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{chunk.chunk_index}-") as scratch:
         frames_dir = Path(scratch) / "frames"
         paths = [

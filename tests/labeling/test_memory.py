@@ -1,0 +1,58 @@
+"""The heap a work unit freed goes back to the OS before the next unit (issue 10: bounded memory)."""
+
+from __future__ import annotations
+
+import ctypes
+
+import cv2
+import numpy as np
+import pytest
+
+from ghost_tasks import pipeline
+from ghost_tasks.config import FramesConfig, LabelConfig
+from ghost_tasks.memory import release_freed_heap
+
+
+def resident_bytes() -> int:
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError("no VmRSS in /proc/self/status")
+
+
+def test_freed_small_blocks_are_returned_to_the_os():
+    libc = ctypes.CDLL("libc.so.6")
+    libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+    block, count = 1024, 200_000  # 200 MiB in blocks far below the mmap threshold: heap, like COLMAP's
+    blocks = [libc.malloc(block) for _ in range(count)]
+    for address in blocks:
+        ctypes.memset(address, 1, block)
+    for address in blocks[:-1]:  # the last one pins the heap's top, so free() alone cannot shrink it
+        libc.free(address)
+    held = resident_bytes()
+    assert release_freed_heap()
+    released = held - resident_bytes()
+    libc.free(blocks[-1])
+    assert released > 0.5 * block * count, f"only {released / 2**20:.0f} MiB released"
+
+
+def test_each_unit_trims_the_heap_even_when_it_fails(tmp_path, monkeypatch):
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    rng = np.random.default_rng(0)
+    for index in range(24):
+        cv2.imwrite(str(frames / f"{index:06d}.png"), rng.integers(0, 256, (64, 96, 3), dtype=np.uint8))
+    store_uri = str(tmp_path / "store")
+    config = LabelConfig(frames=FramesConfig(size=None))
+    ingest = pipeline.ingest_video(str(frames), store_uri, config.frames)
+    trims = []
+    monkeypatch.setattr(pipeline, "release_freed_heap", lambda: trims.append(1) or True)
+
+    def failing_unit(*args, **kwargs):
+        raise RuntimeError("SfM died (test)")
+
+    monkeypatch.setattr(pipeline, "label_chunk", failing_unit)
+    with pytest.raises(RuntimeError, match="SfM died"):
+        pipeline.label_video_chunk(store_uri, ingest.video_id, ingest.chunks[0], ingest.num_frames, config)
+    assert trims == [1]
