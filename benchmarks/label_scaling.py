@@ -68,9 +68,8 @@ def run_case(case: dict) -> dict:
         work = Path(scratch)
         if case["kind"] == "synthetic":
             source = case["source"]
-            truth = shifted(clip_truth(Path(case["truth"])), case["start"], case["frames"])
         else:
-            source, truth = str(kitti_folder(work / "kitti", case["frames"])), kitti_truth(case["frames"])
+            source = str(kitti_folder(work / "kitti", case["frames"]))
         tempfile.tempdir = str(work / "tmp")  # the units' scratch goes here, watched
         Path(tempfile.tempdir).mkdir()
         store = str(work / "store")
@@ -91,6 +90,13 @@ def run_case(case: dict) -> dict:
                 commit_video_labels(store, ingest, config, outcomes)
             stages["commit"] = timer.seconds
         tempfile.tempdir = None
+        # The labeling's own peak, read before the truth masks are loaded for scoring (2400 of
+        # them are ~550 MB: loaded first, they were most of the long clips' "peak RSS").
+        labeling_peak_rss = peak_rss_bytes()
+        if case["kind"] == "synthetic":
+            truth = shifted(clip_truth(Path(case["truth"])), case["start"], case["frames"])
+        else:
+            truth = kitti_truth(case["frames"])
         scores = store_scores(store, truth, [chunk.own_start for chunk in ingest.chunks])
         sizes = store_bytes(store)
     num = ingest.num_frames
@@ -102,7 +108,7 @@ def run_case(case: dict) -> dict:
         "seconds": total.seconds,
         "seconds_per_frame": total.seconds / num,
         "stage_seconds_per_frame": {stage: seconds / num for stage, seconds in stages.items()},
-        "peak_rss_bytes": peak_rss_bytes(),
+        "peak_rss_bytes": labeling_peak_rss,
         "peak_scratch_bytes": scratch_peak.peak,
         "store_bytes_per_frame": sizes["total_bytes"] / num,
         "frame_bytes_per_frame": sizes["frame_bytes"] / num,
