@@ -226,6 +226,7 @@ def synthetic_rows(
             clip = synthetic_clip(work / f"clip{frames}", cache, frames=frames)
             case = common_case | {"source": str(clip / "video.mp4"), "truth": str(clip)}
             rows.append((f"synthetic {frames}", in_subprocess(case | {"frames": frames, "start": 0})))
+            show(*rows[-1])  # as each case ends: a later case that dies does not take it along
         return rows
     longest = max(lengths)
     clip = synthetic_clip(work / f"clip{longest}", cache, frames=longest)
@@ -238,6 +239,7 @@ def synthetic_rows(
             shutil.rmtree(folder)
         name = f"{longest}-road as {len(pieces)}x{frames}" if len(pieces) > 1 else f"{longest}-road whole"
         rows.append((name, combined(pieces) if len(pieces) > 1 else pieces[0]))
+        show(*rows[-1])
     return rows
 
 
@@ -294,11 +296,10 @@ def main() -> None:
     common_case = {"unit_frames": args.synth_unit, "threads": args.threads, "image_format": args.frame_format}
     lengths = [int(value) for value in args.synth_frames.split(",") if value]
     with tempfile.TemporaryDirectory() as scratch:
-        for name, row in synthetic_rows(
+        for _name, row in synthetic_rows(
             lengths, args.same_road, Path(scratch), common_case | {"kind": "synthetic"}, args.clips
         ):
             results["synthetic"].append(row)
-            show(name, row)
     for unit in [int(value) for value in args.kitti_units.split(",") if value]:
         case = common_case | {"kind": "kitti", "frames": args.kitti_frames, "unit_frames": unit, "start": 0}
         row = in_subprocess(case)
