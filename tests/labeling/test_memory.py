@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import ctypes
 
-import cv2
-import numpy as np
 import pytest
 
 from ghost_tasks import pipeline
-from ghost_tasks.config import FramesConfig, LabelConfig
 from ghost_tasks.memory import release_freed_heap
+from tests.noise_video import ingested_noise_video
 
 
 def resident_bytes() -> int:
@@ -38,14 +36,7 @@ def test_freed_small_blocks_are_returned_to_the_os():
 
 
 def test_each_unit_trims_the_heap_even_when_it_fails(tmp_path, monkeypatch):
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    rng = np.random.default_rng(0)
-    for index in range(24):
-        cv2.imwrite(str(frames / f"{index:06d}.png"), rng.integers(0, 256, (64, 96, 3), dtype=np.uint8))
-    store_uri = str(tmp_path / "store")
-    config = LabelConfig(frames=FramesConfig(size=None))
-    ingest = pipeline.ingest_video(str(frames), store_uri, config.frames)
+    store_uri, config, ingest = ingested_noise_video(tmp_path, 24, (96, 64))
     trims = []
     monkeypatch.setattr(pipeline, "release_freed_heap", lambda: trims.append(1) or True)
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import subprocess
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 import storage
@@ -62,18 +61,9 @@ def test_a_full_scratch_disk_is_refused_before_sfm(small_disk, tmp_path, monkeyp
     import tempfile
 
     from ghost_tasks import pipeline
-    from ghost_tasks.config import FramesConfig, LabelConfig
+    from tests.noise_video import ingested_noise_video
 
-    frames = tmp_path / "frames"
-    frames.mkdir()
-    rng = np.random.default_rng(0)
-    import cv2
-
-    for index in range(30):
-        cv2.imwrite(str(frames / f"{index:06d}.png"), rng.integers(0, 256, (240, 320, 3), dtype=np.uint8))
-    store_uri = str(tmp_path / "store")
-    config = LabelConfig(frames=FramesConfig(size=None))
-    ingest = pipeline.ingest_video(str(frames), store_uri, config.frames)
+    store_uri, config, ingest = ingested_noise_video(tmp_path, 30, (320, 240))
     monkeypatch.setattr(tempfile, "tempdir", str(small_disk))
     calls = []
     monkeypatch.setattr(pipeline, "label_chunk", lambda *args, **kwargs: calls.append(args))
