@@ -232,7 +232,13 @@ def _auto_incremental(
         elif attempt.reconstructions:
             if progress is not None:
                 progress(ProgressEvent(Stage.REFIT, 0, 1))
-            results.append((model_name, _refit(attempt, model_name), work_dir / f"sparse_{model_name}"))
+            results.append(
+                (
+                    model_name,
+                    _refit(attempt, model_name, config.num_threads),
+                    work_dir / f"sparse_{model_name}",
+                )
+            )
     for model_name, candidate, _ in results:
         how = "mapped" if model_name == first or remap else "refit on its model"
         error = (
@@ -283,11 +289,12 @@ def _adjust_whole(reconstruction, options) -> None:
     reconstruction.update_point_3d_errors()
 
 
-def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
+def _refit(attempt: _Attempt, model_name: str, num_threads: int) -> _Attempt:
     """The same poses and points under another camera model, refined by bundle adjustment."""
     import pycolmap
 
     options = pycolmap.BundleAdjustmentOptions()
+    options.ceres.solver_options.num_threads = num_threads  # COLMAP's default: every core
     options.refine_focal_length = True
     options.refine_extra_params = True
     options.refine_principal_point = False
@@ -521,6 +528,7 @@ def _register_between(database: Path, attempt: _Attempt, config: SfmConfig) -> t
         if not skipped or not attempt.reconstructions:
             return attempt, None
         pipeline = pycolmap.IncrementalPipelineOptions()
+        pipeline.num_threads = config.num_threads  # its global BA's; COLMAP's default: every core
         options = pipeline.get_mapper()
         options.abs_pose_refine_focal_length = False  # one camera per video: a frame does not move it
         options.abs_pose_refine_extra_params = False

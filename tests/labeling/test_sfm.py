@@ -96,17 +96,36 @@ def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, mo
 
 def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatch, capfd):
     """`auto` may keep a model refit with another lens than the database's camera (issue 10);
-    the refits, mapping and registration leave COLMAP's INFO log off (ghost's log is not DEBUG)."""
+    the refits, mapping and registration leave COLMAP's INFO log off (ghost's log is not DEBUG),
+    and their bundle adjustments keep to the unit's threads (COLMAP's default is every core: units
+    fanned out side by side would oversubscribe, and a 1-thread unit would not be repeatable)."""
+    import pycolmap
+
     from ghost_tasks import sfm
 
+    solver_threads = {"refit": [], "registration": []}
+    real_adjuster, real_adjust_all = pycolmap.create_default_bundle_adjuster, sfm._adjust_all
+
+    def adjuster(options, *args):
+        solver_threads["refit"].append(options.ceres.solver_options.num_threads)
+        return real_adjuster(options, *args)
+
+    def adjust_all(mapper, pipeline, *args):
+        threads = pipeline.get_global_bundle_adjustment().ceres.solver_options.num_threads
+        solver_threads["registration"].append(threads)
+        return real_adjust_all(mapper, pipeline, *args)
+
+    monkeypatch.setattr(pycolmap, "create_default_bundle_adjuster", adjuster)
+    monkeypatch.setattr(sfm, "_adjust_all", adjust_all)
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     monkeypatch.setattr(sfm, "_pick", lambda results: results[-1])  # the refit candidate wins
-    config = SfmConfig(num_threads=2, map_every_from=0)
+    config = SfmConfig(num_threads=1, map_every_from=0)
     result = reconstruct(FORWARD / "image_l", names, tmp_path, config)
     assert result.camera_model == result.models[0].camera.model == "SIMPLE_RADIAL_FISHEYE"
     assert result.models[0].num_frames >= 0.9 * len(names), result.notes
     colmap_info = [line for line in capfd.readouterr().err.splitlines() if line.startswith("I2")]
     assert colmap_info == []
+    assert solver_threads == {"refit": [1], "registration": [1]}
 
 
 def test_bad_settings_are_user_errors(tmp_path):
