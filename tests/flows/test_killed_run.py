@@ -2,9 +2,10 @@
 
 The flow runs in its own process on a real 2-worker Dask LocalCluster, labeling a clip split
 into three work units; it is SIGKILLed as soon as the first unit's label shard is staged in the
-store. The re-run must reuse that shard (the store says it is done), label the rest, verify,
-hold every frame exactly once and equal a clean run's labels. COLMAP runs on one thread with
-fixed seeds, so a clean run is reproducible to the byte.
+store, and the units the workers had in hand run to their end. The re-run must reuse those
+shards (the store says they are done), label the rest, verify, hold every frame exactly once
+and equal a clean run's labels. COLMAP runs on one thread with fixed seeds, so a clean run is
+reproducible to the byte.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from flows.dataset import dataset
 from flows.settings import Execution, LabelSettings
 from storage import open_store
 from storage.maintenance import verify
-from tests.flows.conftest import render_clip
+from tests.flows.conftest import dask_busy_threads, render_clip
 
 UNITS = LabelSettings(size="native", camera_model="SIMPLE_RADIAL", chunk_frames=50, threads=1)  # 3 units
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,7 +94,12 @@ def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
     )
     os.killpg(flow_process.pid, signal.SIGKILL)  # the flow and everything it started
     flow_process.wait()
-    time.sleep(2)  # a Dask worker may still finish the unit in hand: let it land or not
+    # The workers finish the units in hand (their shards land, staged); wait for that, so the
+    # re-run below is the only labeling and its outcome does not depend on a race with them.
+    deadline = time.monotonic() + 300
+    while dask_busy_threads(dask_address) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert dask_busy_threads(dask_address) == 0, "the killed flow's units still run after 300 s"
     before = staged(store_root)
     assert before and open_store(str(store_root)).latest_version() is None  # staged, never committed
 
@@ -112,4 +118,8 @@ def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
 
     clean = tmp_path / "clean"
     dataset(store=str(clean), inputs=[str(clip)], labeling=UNITS, execution=Execution(max_workers=2))
-    assert rows == label_rows(str(clean))
+    clean_rows = label_rows(str(clean))
+    differ = [row[:3] + clean_row[:3] for row, clean_row in zip(rows, clean_rows) if row != clean_row]
+    assert len(clean_rows) == len(rows) and not differ, (
+        f"(frame, status, model) resumed vs clean; staged before {sorted(before)}: {differ}"
+    )
