@@ -19,6 +19,8 @@ Prints a table and writes benchmarks/results/learn_real.json. `--work DIR` keeps
 so a second run (another --stationary / --photometric) reuses the labels. `--ablations --seeds
 0,1` trains each variant once per seed (seed by seed, the JSON rewritten after every run) and
 prints each variant's Soft IoU over the seeds: one random-init run does not decide a default.
+`--resume` keeps the runs the JSON already holds with the same recipe on the same labels, so a
+stopped sweep goes on where it was.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from ghost_tasks.evaluate import MaskEvalConfig, evaluate_masks  # noqa: E402
 from ghost_tasks.evaluate.baselines import store_baselines  # noqa: E402
 from ghost_tasks.evaluate.metrics import binary_from_mask, mean_or_none, soft_iou  # noqa: E402
 from ghost_tasks.train import LossConfig, ModelConfig, TrainConfig, train  # noqa: E402
+from storage import open_store  # noqa: E402
 
 FORWARD = ROOT.parent / "shared" / "data" / "kitti_forward_straight" / "image_l"
 # Training clips rendered by `ghost synth`: a turn each way, one with a stop (stationary frames).
@@ -153,15 +156,10 @@ def loss_optimal_constant(store: str, truth_dir: Path, eps: float) -> dict:
     return {video: mean_or_none(values) for video, values in per_video.items()}
 
 
-def train_and_score(
-    args: argparse.Namespace, store: str, truth_dir: Path, run_dir: Path, variant: dict
-) -> dict:
-    """One training run of `variant` (statuses, photometric) and its --truth evaluation."""
-    import torch
-
-    torch.set_num_threads(args.threads)
+def train_config(args: argparse.Namespace, store: str, run_dir: Path, variant: dict) -> TrainConfig:
+    """The recipe of one run of `variant` (statuses, photometric, seed)."""
     width, height = (int(v) for v in args.size.split("x"))
-    config = TrainConfig(
+    return TrainConfig(
         store=store,
         run_dir=str(run_dir),
         model=ModelConfig(pretrained=False),  # from scratch: no ImageNet download on this machine
@@ -175,6 +173,24 @@ def train_and_score(
         photometric=variant["photometric"],
         seed=variant["seed"],
     )
+
+
+def same_recipe(previous: dict, config: TrainConfig, label_version: str) -> bool:
+    """A finished run `--resume` keeps: the same recipe (its run folder aside) on the same labels."""
+    recipe = {key: value for key, value in config.to_dict().items() if key != "run_dir"}
+    before = {key: value for key, value in previous.get("train_config", {}).items() if key != "run_dir"}
+    versions = {epoch.get("label_version") for epoch in previous.get("epochs", [])}
+    return json.loads(json.dumps(before, default=str)) == json.loads(json.dumps(recipe, default=str)) and (
+        versions == {label_version}
+    )
+
+
+def train_and_score(args: argparse.Namespace, config: TrainConfig, truth_dir: Path) -> dict:
+    """One training run and its --truth evaluation."""
+    import torch
+
+    torch.set_num_threads(args.threads)
+    store, run_dir = config.store, Path(config.run_dir)
     started = time.perf_counter()
     result = train(config, progress=False)
     train_seconds = time.perf_counter() - started
@@ -257,6 +273,11 @@ def main() -> None:
     )
     parser.add_argument("--label-only", action="store_true", help="stop after labeling and writing the truth")
     parser.add_argument("--json", type=Path, default=RESULTS / "learn_real.json")
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the runs --json already holds that used the same recipe on the same labels",
+    )
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
 
@@ -298,12 +319,20 @@ def main() -> None:
         "diagnostic_mean_mask_above_eps": diagnostic,
         "runs": {},
     }
+    finished = json.loads(args.json.read_text()).get("runs", {}) if args.resume and args.json.exists() else {}
+    label_version = open_store(store).latest_version()
     # Seed by seed, so an interrupted sweep keeps every variant of the seeds it finished.
     for seed in [int(value) for value in args.seeds.split(",")]:
         for name, variant in variants.items():
+            key = f"{name}/seed{seed}"
             run_dir = work / "runs" / f"{name}-seed{seed}-{time.strftime('%Y%m%d-%H%M%S')}"
-            run = train_and_score(args, store, truth_dir, run_dir, variant | {"seed": seed})
-            results["runs"][f"{name}/seed{seed}"] = run
+            config = train_config(args, store, run_dir, variant | {"seed": seed})
+            if key in finished and same_recipe(finished[key], config, label_version):
+                results["runs"][key] = finished[key] | {"resumed_from": str(args.json)}
+                print(f"\n{key}: kept from {args.json} (same recipe and labels)")
+                continue
+            run = train_and_score(args, config, truth_dir)
+            results["runs"][key] = run
             print(
                 f"\n{name} (seed {seed}): statuses {','.join(variant['statuses'])}, "
                 f"photometric {variant['photometric']}, {args.epochs} epochs at {args.size}, "
