@@ -10,7 +10,8 @@
 Both on the CPU, same thread count, registered frames recorded on both sides; the factory's
 mask IoU against the clip's truth. Prints a table, writes benchmarks/results/label_speed.json.
 
-    .venv/bin/python benchmarks/label_speed.py [--synth-frames 150] [--kitti-frames 0] [--threads 2]
+    .venv/bin/python benchmarks/label_speed.py [--synth-frames 150] [--kitti-frames 0] [--threads 2] \\
+        [--repeats 3]
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 import cv2
+import numpy as np
 from common import RESULTS, Timer, clip_truth, kitti_folder, kitti_truth, store_scores, synthetic_clip
 
 from ghost_tasks.config import LabelConfig, SfmConfig
@@ -96,38 +98,63 @@ def png_folder(source: str, out: Path) -> Path:
         index += 1
 
 
-def measure(name: str, source: str, truth: dict, threads: int) -> dict:
+def measure(name: str, source: str, truth: dict, threads: int, repeats: int) -> dict:
+    """`repeats` pairs, factory then bare, on the same frames: COLMAP's multi-threaded mapping
+    varies run to run (the bare mapping took 29-181 s on one clip), so one pair decides little."""
     base = LabelConfig()
     config = dataclasses.replace(
         base,
         frames=dataclasses.replace(base.frames, size=None),
         sfm=dataclasses.replace(base.sfm, num_threads=threads, device="cpu"),
     )
+    factories, bares = [], []
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
-        store = str(work / "store")
-        with Timer() as timer:
-            summary = label_video(source, store, config)
-        factory = {
-            "seconds": timer.seconds,
-            "frames": summary.frames,
-            "counts": summary.counts,
-            "camera_models": summary.notes[-1:] if summary.notes else [],
-            "models": summary.models,
-        }
-        factory |= store_scores(store, truth)
-        bare = bare_recipe(png_folder(source, work / "png"), work, threads)
-    ratio = factory["seconds"] / bare["seconds"]
+        images = png_folder(source, work / "png")
+        for repeat in range(repeats):
+            store = str(work / f"store{repeat}")
+            with Timer() as timer:
+                summary = label_video(source, store, config)
+            factory = {
+                "seconds": timer.seconds,
+                "frames": summary.frames,
+                "counts": summary.counts,
+                "camera_models": summary.notes[-1:] if summary.notes else [],
+                "models": summary.models,
+            }
+            factory |= store_scores(store, truth)
+            bare_work = work / f"bare{repeat}"
+            bare_work.mkdir()
+            bare = bare_recipe(images, bare_work, threads)
+            print(
+                f"{name:10s} frames {factory['frames']} pair {repeat + 1}/{repeats}: ghost label "
+                f"{factory['seconds']:.1f}s, bare recipe {bare['seconds']:.1f}s -> "
+                f"{factory['seconds'] / bare['seconds']:.2f}x; registered: bare "
+                f"{bare['registered_largest_model']} (largest model); ghost ok "
+                f"{factory['counts'].get('ok', 0)}, IoU {factory['mean_iou']:.3f} (p10 "
+                f"{factory['p10_iou']:.3f})",
+                flush=True,
+            )
+            print(
+                "    bare stages: "
+                + ", ".join(f"{key} {value:.1f}s" for key, value in bare["stages_s"].items())
+            )
+            factories.append(factory)
+            bares.append(bare)
+    factory_s = float(np.median([run["seconds"] for run in factories]))
+    bare_s = float(np.median([run["seconds"] for run in bares]))
     print(
-        f"{name:10s} frames {factory['frames']}: ghost label {factory['seconds']:.1f}s, bare recipe "
-        f"{bare['seconds']:.1f}s "
-        f"-> {ratio:.2f}x; registered: bare {bare['registered_largest_model']} (largest model); "
-        f"ghost ok {factory['counts'].get('ok', 0)}, IoU {factory['mean_iou']:.3f} (p10 "
-        f"{factory['p10_iou']:.3f})",
-        flush=True,
+        f"{name:10s} median of {repeats}: ghost label {factory_s:.1f}s, bare {bare_s:.1f}s "
+        f"-> {factory_s / bare_s:.2f}x"
     )
-    print("    bare stages: " + ", ".join(f"{key} {value:.1f}s" for key, value in bare["stages_s"].items()))
-    return {"factory": factory, "bare": bare, "ratio": ratio}
+    return {
+        "factory": factories[0] | {"seconds_runs": [run["seconds"] for run in factories]},
+        "factory_runs": factories,
+        "bare": bares[0] | {"seconds_runs": [run["seconds"] for run in bares]},
+        "bare_runs": bares,
+        "ratio": factory_s / bare_s,
+        "ratios_per_pair": [f["seconds"] / b["seconds"] for f, b in zip(factories, bares)],
+    }
 
 
 def main() -> None:
@@ -137,6 +164,7 @@ def main() -> None:
         "--kitti-frames", type=int, default=0, help="also KITTI-03's first N frames (0: skip)"
     )
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=1, help="factory/bare pairs; the ratio of medians")
     parser.add_argument("--json", type=Path, default=RESULTS / "label_speed.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -145,12 +173,12 @@ def main() -> None:
         if args.synth_frames:
             clip = synthetic_clip(Path(scratch) / "clip", frames=args.synth_frames)
             results["synthetic"] = measure(
-                "synthetic", str(clip / "video.mp4"), clip_truth(clip), args.threads
+                "synthetic", str(clip / "video.mp4"), clip_truth(clip), args.threads, args.repeats
             )
         if args.kitti_frames:
             folder = kitti_folder(Path(scratch) / "kitti", args.kitti_frames)
             results["kitti_03"] = measure(
-                "kitti_03", str(folder), kitti_truth(args.kitti_frames), args.threads
+                "kitti_03", str(folder), kitti_truth(args.kitti_frames), args.threads, args.repeats
             )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(results, indent=2, default=str))
