@@ -34,14 +34,16 @@ class TrainConfig:
         0.1  # not in the paper (scooter: 1k of 21k frames held out); share of videos, by hash
     )
     # Not in the paper (issue 5 allows it): brightness/contrast/saturation +-20 %; 0 = off.
-    # Never flips: the driving side is part of the path.
+    # Never flips: the driving side is part of the path. Off cost 0.12 Soft IoU on held-out real
+    # frames at 20 epochs (benchmarks/learn_real.py; docs/training.md, "The ablations").
     photometric: float = 0.2
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
     seed: int = 0  # initial weights (from scratch), shuffling and jitter
     skip_damaged: bool = False  # not in the paper: a damaged shard stops training with its name unless set
     # Label statuses trained on. The paper discards only null frames; a `stationary` frame has no
-    # mask in the store and trains as an empty one ("do not move"). Default ok only: see
-    # docs/training.md ("Training data choices") for what benchmarks/learn_real.py measured.
+    # mask in the store and trains as an empty one ("do not move"). Default ok only: adding the
+    # stationary frames cost 0.13 Soft IoU on held-out real frames at 20 epochs
+    # (benchmarks/learn_real.py; docs/training.md, "The ablations at 20 epochs").
     statuses: tuple[str, ...] = ("ok",)
 
     def to_dict(self) -> dict[str, Any]:
