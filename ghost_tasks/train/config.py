@@ -42,7 +42,7 @@ class TrainConfig:
     skip_damaged: bool = False  # not in the paper: a damaged shard stops training with its name unless set
     # Label statuses trained on. The paper discards only null frames; a `stationary` frame has no
     # mask in the store and trains as an empty one ("do not move"). Default ok only: adding the
-    # stationary frames cost 0.13 Soft IoU on held-out real frames at 20 epochs
+    # stationary frames cost 0.10 Soft IoU on held-out real frames at 20 epochs, two seeds
     # (benchmarks/learn_real.py; docs/training.md, "The ablations at 20 epochs").
     statuses: tuple[str, ...] = ("ok",)
 
