@@ -148,9 +148,7 @@ def measure(name: str, source: str, truth: dict, threads: int, repeats: int) -> 
         f"-> {factory_s / bare_s:.2f}x"
     )
     return {
-        "factory": factories[0] | {"seconds_runs": [run["seconds"] for run in factories]},
         "factory_runs": factories,
-        "bare": bares[0] | {"seconds_runs": [run["seconds"] for run in bares]},
         "bare_runs": bares,
         "ratio": factory_s / bare_s,
         "ratios_per_pair": [f["seconds"] / b["seconds"] for f, b in zip(factories, bares)],
