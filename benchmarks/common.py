@@ -161,6 +161,12 @@ def peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024  # Linux reports KiB
 
 
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process so far, all its threads together."""
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 class FolderPeak:
     """Largest total size a folder reached while this context ran (polled every 0.5 s)."""
 

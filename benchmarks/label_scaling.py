@@ -1,7 +1,7 @@
 """Labeling at scale: per-frame time, memory, scratch and store bytes, IoU vs clip and unit length.
 
 Each case runs in its own process (so peak RSS is that case's) through the product path
-(ingest -> one `label_video_chunk` per work unit -> commit), with its scratch folder
+(ingest -> `label_units`, `--workers` units at a time -> commit), with its scratch folder
 watched for its peak size:
 - synthetic clips of 150, 300, 600, 1200 frames (640x360) at the default unit length, each
   its own road (the renderer centres its turn on the clip's travel); with `--same-road` every
@@ -34,6 +34,7 @@ from common import (
     FolderPeak,
     Timer,
     clip_truth,
+    cpu_seconds,
     kitti_folder,
     kitti_truth,
     peak_rss_bytes,
@@ -41,6 +42,8 @@ from common import (
     store_scores,
     synthetic_clip,
 )
+
+from ghost_tasks.settings import UNIT_WORKERS
 
 
 def run_case(case: dict) -> dict:
@@ -50,7 +53,7 @@ def run_case(case: dict) -> dict:
     image_format, and for synthetic cases the source (a video or image folder) and the rendered
     clip whose masks are its truth, frame `start` of the source being the case's frame 0."""
     from ghost_tasks.config import LabelConfig
-    from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_video_chunk
+    from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_units
 
     base = LabelConfig()
     frames_config = dataclasses.replace(
@@ -74,21 +77,19 @@ def run_case(case: dict) -> dict:
         Path(tempfile.tempdir).mkdir()
         store = str(work / "store")
         stages: dict[str, float] = {}
+        cpu_before = cpu_seconds()
         with FolderPeak(work / "tmp") as scratch_peak, Timer() as total:
             with Timer() as timer:
                 ingest = ingest_video(source, store, config.frames)
             stages["ingest"] = timer.seconds
-            outcomes = []
-            for chunk in ingest.chunks:
-                outcome = label_video_chunk(
-                    store, ingest.video_id, chunk, ingest.num_frames, config, reuse_staged=False
-                )
-                outcomes.append(outcome)
+            outcomes = label_units(store, ingest, config, workers=case["workers"], reuse_staged=False)
+            for outcome in outcomes:  # each unit's own wall seconds, summed over the units
                 for stage, seconds in outcome.stage_seconds.items():
                     stages[stage] = stages.get(stage, 0.0) + seconds
             with Timer() as timer:
                 commit_video_labels(store, ingest, config, outcomes)
             stages["commit"] = timer.seconds
+        labeling_cpu_seconds = cpu_seconds() - cpu_before
         tempfile.tempdir = None
         # The labeling's own peak, read before the truth masks are loaded for scoring (2400 of
         # them are ~550 MB: loaded first, they were most of the long clips' "peak RSS").
@@ -107,6 +108,8 @@ def run_case(case: dict) -> dict:
         "units": len(ingest.chunks),
         "seconds": total.seconds,
         "seconds_per_frame": total.seconds / num,
+        "workers": case["workers"],
+        "cpu_seconds_per_frame": labeling_cpu_seconds / num,
         "stage_seconds_per_frame": {stage: seconds / num for stage, seconds in stages.items()},
         "peak_rss_bytes": labeling_peak_rss,
         "peak_scratch_bytes": scratch_peak.peak,
@@ -162,6 +165,8 @@ def combined(rows: list[dict]) -> dict:
         "units": sum(row["units"] for row in rows),
         "seconds": sum(row["seconds"] for row in rows),
         "seconds_per_frame": sum(row["seconds"] for row in rows) / frames,
+        "workers": rows[0]["workers"],
+        "cpu_seconds_per_frame": sum(row["cpu_seconds_per_frame"] * row["frames"] for row in rows) / frames,
         "stage_seconds_per_frame": {
             stage: sum(row["stage_seconds_per_frame"].get(stage, 0.0) * row["frames"] for row in rows)
             / frames
@@ -254,6 +259,7 @@ def show(name: str, row: dict) -> None:
     )
     print(
         f"{name:22s} {row['frames']:5d} fr {row['units']:2d} unit(s): {row['seconds_per_frame']:.3f} s/frame "
+        f"(CPU {row['cpu_seconds_per_frame']:.3f} s) "
         f"[{stages} ms]; RSS {row['peak_rss_bytes'] / 2**20:.0f} MiB, scratch "
         f"{row['peak_scratch_bytes'] / 2**20:.0f} MiB, "
         f"store {row['store_bytes_per_frame'] / 1024:.0f} KiB/frame (frames "
@@ -285,7 +291,13 @@ def main() -> None:
     parser.add_argument(
         "--clips", type=Path, default=None, help="keep the rendered clips here and reuse them"
     )
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=2, help="COLMAP threads, shared by the workers")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=UNIT_WORKERS,
+        help=f"units labeled side by side, as ghost label --workers (default {UNIT_WORKERS}; 1: in turn)",
+    )
     parser.add_argument("--json", type=Path, default=RESULTS / "label_scaling.json")
     args = parser.parse_args()
     results: dict = {
@@ -293,7 +305,12 @@ def main() -> None:
         "synthetic": [],
         "kitti_03": [],
     }
-    common_case = {"unit_frames": args.synth_unit, "threads": args.threads, "image_format": args.frame_format}
+    common_case = {
+        "unit_frames": args.synth_unit,
+        "threads": args.threads,
+        "workers": args.workers,
+        "image_format": args.frame_format,
+    }
     lengths = [int(value) for value in args.synth_frames.split(",") if value]
     with tempfile.TemporaryDirectory() as scratch:
         for _name, row in synthetic_rows(
@@ -310,11 +327,15 @@ def main() -> None:
         results["per_frame_ratio_longest_vs_shortest"] = (
             last["seconds_per_frame"] / first["seconds_per_frame"]
         )
+        results["cpu_per_frame_ratio_longest_vs_shortest"] = (
+            last["cpu_seconds_per_frame"] / first["cpu_seconds_per_frame"]
+        )
         shortest = first.get("videos", 1)
         what = f"as {shortest} videos of {first['frames'] // shortest}" if shortest > 1 else "frames"
         print(
             f"per-frame time {last['frames']} frames as one video vs {first['frames']} {what}: "
-            f"{results['per_frame_ratio_longest_vs_shortest']:.2f}x"
+            f"{results['per_frame_ratio_longest_vs_shortest']:.2f}x "
+            f"(CPU seconds per frame {results['cpu_per_frame_ratio_longest_vs_shortest']:.2f}x)"
         )
     with tempfile.TemporaryDirectory() as scratch:
         results["frame_bytes_720p"] = frame_bytes_720p(Path(scratch))

@@ -7,13 +7,12 @@ declaration `ghost label`'s flags come from too: same names, defaults, choices a
 
 from __future__ import annotations
 
-import os
 from typing import Literal
 
 from pydantic import BaseModel, Field, create_model
 
 from ghost_tasks.config import LabelConfig
-from ghost_tasks.settings import LABEL_SETTINGS, LabelSetting, label_config
+from ghost_tasks.settings import LABEL_SETTINGS, UNIT_WORKERS, LabelSetting, label_config, unit_threads
 
 
 class _LabelSettingsBase(BaseModel):
@@ -46,13 +45,17 @@ class Execution(BaseModel):
     address: str | None = Field(
         None, description="dask scheduler (tcp://host:8786) or ray address; none: a local cluster"
     )
-    max_workers: int = Field(2, ge=1, description="concurrent tasks (threads, or local cluster workers)")
+    max_workers: int = Field(
+        UNIT_WORKERS, ge=1, description="concurrent tasks (threads, or local cluster workers)"
+    )
     reuse_staged: bool = Field(
         True, description="reuse chunks an earlier run staged in the store (checked intact there)"
     )
 
     def colmap_threads(self, labeling: LabelSettings) -> int | None:
-        """Split this machine's cores between concurrent chunks; remote workers use their own."""
-        if labeling.threads or self.runner != "threads":
+        """Share this machine's threads (default: its cores) between concurrent chunks, as
+        `ghost label --workers` does; a remote cluster's workers take `threads` per chunk, or
+        their own cores."""
+        if self.runner != "threads" and self.address:
             return labeling.threads
-        return max(1, (os.cpu_count() or 1) // self.max_workers)
+        return unit_threads(labeling.threads, self.max_workers)

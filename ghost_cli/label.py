@@ -6,10 +6,12 @@ import argparse
 import logging
 import os
 import sys
+import threading
 
 from ghost_cli.arguments import add_label_arguments, add_store_argument, label_values
 from ghost_tasks.errors import GhostError
 from ghost_tasks.progress import ProgressEvent
+from ghost_tasks.settings import UNIT_WORKERS
 
 logger = logging.getLogger(__name__)
 
@@ -20,6 +22,12 @@ def register(subparsers) -> None:
         "inputs", nargs="+", metavar="INPUT", help="video files or image folders (any fsspec URL)"
     )
     add_store_argument(label)
+    label.add_argument(
+        "--workers",
+        type=int,
+        default=UNIT_WORKERS,
+        help=f"work units of a video labeled side by side, sharing --threads (default: {UNIT_WORKERS})",
+    )
     add_label_arguments(label)
     label.set_defaults(func=run_label)
 
@@ -41,37 +49,44 @@ def register(subparsers) -> None:
 
 
 class StageBars:
-    """One tqdm bar per stage and work unit ("drive chunk 0 match"); a new one closes the last bar."""
+    """One tqdm bar per stage and work unit ("drive chunk 0 match"): a unit's next stage closes
+    that unit's bar; units labeled side by side (`--workers`) each keep their own."""
 
     def __init__(self, label: str) -> None:
         self.label = label
-        self.bar = None
-        self.key = None  # (stage, detail) of the open bar
+        self.bars: dict[str, tuple] = {}  # detail (work unit) -> (stage, its open bar)
+        self.lock = threading.Lock()  # events come from every unit's thread
 
     def __call__(self, event: ProgressEvent) -> None:
         from tqdm import tqdm
 
-        if (event.stage, event.detail) != self.key:
-            self.close()
-            self.key = (event.stage, event.detail)
-            description = " ".join(part for part in (self.label, event.detail, event.stage.value) if part)
-            self.bar = tqdm(total=event.total or None, desc=description, unit=event.stage.unit, leave=False)
-        if self.bar.total != event.total and event.total:
-            self.bar.total = event.total
-        if event.done == self.bar.n:
-            self.bar.refresh()  # a heartbeat with no new count still shows the elapsed time
-        self.bar.update(event.done - self.bar.n)
+        with self.lock:
+            stage, bar = self.bars.get(event.detail, (None, None))
+            if stage != event.stage:
+                if bar is not None:
+                    bar.close()
+                description = " ".join(part for part in (self.label, event.detail, event.stage.value) if part)
+                bar = tqdm(total=event.total or None, desc=description, unit=event.stage.unit, leave=False)
+                self.bars[event.detail] = (event.stage, bar)
+            if bar.total != event.total and event.total:
+                bar.total = event.total
+            if event.done == bar.n:
+                bar.refresh()  # a heartbeat with no new count still shows the elapsed time
+            bar.update(event.done - bar.n)
 
     def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
+        with self.lock:
+            for _, bar in self.bars.values():
+                bar.close()
+            self.bars.clear()
 
 
 def run_label(args: argparse.Namespace) -> int:
     from ghost_tasks.pipeline import label_video
     from ghost_tasks.settings import label_config
 
+    if args.workers < 1:
+        raise GhostError(f"--workers must be at least 1, got {args.workers}")
     config = label_config(label_values(args))
     store_uri = args.store
     failures = 0
@@ -79,7 +94,7 @@ def run_label(args: argparse.Namespace) -> int:
         name = os.path.basename(source.rstrip("/")) or source
         bars = StageBars(name)
         try:
-            summary = label_video(source, store_uri, config, bars)
+            summary = label_video(source, store_uri, config, bars, args.workers)
         except Exception as error:  # one broken input must not stop the others
             bars.close()
             failures += 1

@@ -9,8 +9,10 @@ from __future__ import annotations
 import json
 import logging
 import tempfile
+import threading
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -23,6 +25,7 @@ from ghost_tasks.labeling import label_chunk
 from ghost_tasks.memory import release_freed_heap
 from ghost_tasks.progress import Progress, ProgressEvent, Stage, no_progress
 from ghost_tasks.qc import STATUSES, summarize
+from ghost_tasks.settings import UNIT_WORKERS, unit_threads
 
 logger = logging.getLogger(__name__)
 
@@ -360,19 +363,72 @@ def existing_summary(store_uri: str, ingest: IngestResult, config: LabelConfig) 
     return _summary_from(ingest, config.label_version, summary, store.uri, reused=True)
 
 
+def label_units(
+    store_uri: str,
+    ingest: IngestResult,
+    config: LabelConfig,
+    progress: Progress = no_progress,
+    workers: int = UNIT_WORKERS,
+    reuse_staged: bool = True,
+) -> list[ChunkOutcome]:
+    """Label every work unit of an ingested video, up to `workers` at once (in threads: COLMAP
+    runs outside the GIL), each with its share of `config.sfm.num_threads`.
+
+    After a failure no further unit starts; those already running finish and stay staged in
+    the store, so a re-run reuses them. Outcomes come in chunk order."""
+    lanes = max(1, min(workers, len(ingest.chunks)))
+    threads = unit_threads(config.sfm.num_threads, lanes)
+    unit_config = replace(config, sfm=replace(config.sfm, num_threads=threads))
+
+    failed = threading.Event()
+
+    def label_one(chunk: Chunk) -> ChunkOutcome | None:
+        if failed.is_set():
+            return None  # a unit failed (or the run was interrupted): start no more work
+        try:
+            return label_video_chunk(
+                store_uri, ingest.video_id, chunk, ingest.num_frames, unit_config, progress, reuse_staged
+            )
+        except BaseException:
+            failed.set()
+            raise
+
+    if lanes == 1:
+        return [label_one(chunk) for chunk in ingest.chunks]  # a failure raises before the next
+    logger.info(
+        "%s: %d units, %d at once, %d COLMAP thread(s) each",
+        ingest.video_id,
+        len(ingest.chunks),
+        lanes,
+        threads,
+    )
+    pool = ThreadPoolExecutor(lanes, thread_name_prefix="ghost-unit")
+    futures = [pool.submit(label_one, chunk) for chunk in ingest.chunks]
+    try:
+        for future in as_completed(futures):
+            future.result()  # the first failure, as soon as it happens
+        return [future.result() for future in futures]
+    except BaseException:
+        failed.set()  # units not yet started are skipped; running ones cannot be stopped
+        raise
+    finally:
+        pool.shutdown(wait=True)
+
+
 def label_video(
-    source_uri: str, store_uri: str, config: LabelConfig, progress: Progress = no_progress
+    source_uri: str,
+    store_uri: str,
+    config: LabelConfig,
+    progress: Progress = no_progress,
+    workers: int = UNIT_WORKERS,
 ) -> VideoSummary:
-    """Ingest, label every chunk in turn, and commit: the CLI's path through one video."""
+    """Ingest, label the chunks (`workers` at once), and commit: the CLI's path through one video."""
     started = time.perf_counter()
     ingest = ingest_video(source_uri, store_uri, config.frames, progress)
     done = existing_summary(store_uri, ingest, config)
     if done is not None:
         return done
-    outcomes = [
-        label_video_chunk(store_uri, ingest.video_id, chunk, ingest.num_frames, config, progress)
-        for chunk in ingest.chunks
-    ]
+    outcomes = label_units(store_uri, ingest, config, progress, workers)
     return commit_video_labels(store_uri, ingest, config, outcomes, time.perf_counter() - started)
 
 

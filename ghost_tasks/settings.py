@@ -11,6 +11,7 @@ paper section or measurement behind it is cited. The label version stays
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -25,6 +26,19 @@ from ghost_tasks.config import (
     parse_size,
 )
 from ghost_tasks.errors import GhostError
+
+# Work units labeled side by side on one machine (`ghost label --workers`, the flows'
+# `max_workers`), each with its share of the cores. One unit keeps two COLMAP threads busy only
+# part of the time (a 600-frame synthetic clip's two units in turn at two threads: 160.9 s,
+# 1.6 cores busy on average); side by side at one thread each they took 141.8 s (0.88x;
+# docs/labeling.md, "Units side by side"). Each running unit holds its own peak memory.
+UNIT_WORKERS = 2
+
+
+def unit_threads(threads: int | None, workers: int) -> int:
+    """COLMAP threads for each of `workers` units run at once: their share of `threads`
+    (default: this machine's cores), at least one."""
+    return max(1, (threads or os.cpu_count() or 1) // max(1, workers))
 
 
 def _parse_intrinsics(text: str) -> tuple[float, ...]:
@@ -117,7 +131,8 @@ LABEL_SETTINGS: tuple[LabelSetting, ...] = (
         "threads",
         "sfm.num_threads",
         int,
-        "COLMAP threads per work unit (default: all cores; in the flows, cores / max_workers)",
+        "COLMAP threads (default: all cores), shared by the work units labeled side by side "
+        "(ghost label --workers; the flows' max_workers)",
     ),
 )
 SETTINGS_BY_NAME = {setting.name: setting for setting in LABEL_SETTINGS}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 from prefect import flow
 
@@ -96,6 +98,16 @@ def test_cluster_runner_refuses_the_ephemeral_server():
         with pytest.raises(GhostError, match="make serve"):
             build_task_runner(Execution(runner="dask"))
     assert type(build_task_runner(Execution(max_workers=3))).__name__ == "ThreadPoolTaskRunner"
+
+
+def test_concurrent_chunks_share_this_machines_threads(monkeypatch):
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    assert Execution(max_workers=2).colmap_threads(LabelSettings()) == 4
+    assert Execution(max_workers=3).colmap_threads(LabelSettings(threads=6)) == 2
+    assert Execution(runner="dask", max_workers=4).colmap_threads(LabelSettings()) == 2  # a local cluster
+    remote = Execution(runner="dask", address="tcp://10.0.0.5:8786", max_workers=4)
+    assert remote.colmap_threads(LabelSettings()) is None  # remote workers use their own cores
+    assert remote.colmap_threads(LabelSettings(threads=3)) == 3
 
 
 def test_cli_maps_flags_to_the_label_config(capsys):

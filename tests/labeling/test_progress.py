@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from ghost_cli.label import StageBars
 from ghost_tasks import labeling
@@ -40,14 +41,16 @@ def test_a_chunk_reports_its_stages_with_its_work_unit(monkeypatch):
     assert set(result.stage_seconds) == {"keyframes", "sfm", "camera height", "masks"}
 
 
-def test_stage_bars_open_one_bar_per_stage_and_unit(monkeypatch):
+@pytest.fixture
+def opened_bars(monkeypatch) -> list:
+    """tqdm replaced by a recorder: the bars StageBars opens, in order, with their counts."""
     import tqdm
 
     opened = []
 
     class FakeBar:
         def __init__(self, total, desc, unit, leave):
-            self.total, self.desc, self.unit, self.n = total, desc, unit, 0
+            self.total, self.desc, self.unit, self.n, self.closed = total, desc, unit, 0, False
             opened.append(self)
 
         def update(self, count):
@@ -57,9 +60,13 @@ def test_stage_bars_open_one_bar_per_stage_and_unit(monkeypatch):
             pass
 
         def close(self):
-            pass
+            self.closed = True
 
     monkeypatch.setattr(tqdm, "tqdm", FakeBar)
+    return opened
+
+
+def test_stage_bars_open_one_bar_per_stage_and_unit(opened_bars):
     bars = StageBars("drive.mp4")
     for event in (
         ProgressEvent(Stage.FRAMES, 1, 90),
@@ -70,8 +77,29 @@ def test_stage_bars_open_one_bar_per_stage_and_unit(monkeypatch):
     ):
         bars(event)
     bars.close()
-    assert [(bar.desc, bar.unit, bar.total, bar.n) for bar in opened] == [
+    assert [(bar.desc, bar.unit, bar.total, bar.n) for bar in opened_bars] == [
         ("drive.mp4 frames", "frame", 90, 90),
         ("drive.mp4 chunk 0 match", "pair", 40, 40),
         ("drive.mp4 chunk 1 match", "pair", 40, 0),
     ]
+    assert all(bar.closed for bar in opened_bars)
+
+
+def test_units_side_by_side_each_keep_their_bar(opened_bars):
+    bars = StageBars("drive.mp4")
+    for event in (  # two units labeled at once (ghost label --workers 2): their events interleave
+        ProgressEvent(Stage.MATCH, 0, 40, "chunk 0"),
+        ProgressEvent(Stage.EXTRACT, 0, 30, "chunk 1"),
+        ProgressEvent(Stage.MATCH, 20, 40, "chunk 0"),
+        ProgressEvent(Stage.EXTRACT, 30, 30, "chunk 1"),
+        ProgressEvent(Stage.MATCH, 40, 40, "chunk 0"),
+        ProgressEvent(Stage.MAP, 0, 10, "chunk 0"),
+    ):
+        bars(event)
+    assert [(bar.desc, bar.n, bar.closed) for bar in opened_bars] == [
+        ("drive.mp4 chunk 0 match", 40, True),  # closed by its own unit's next stage
+        ("drive.mp4 chunk 1 extract", 30, False),  # still open: unit 1 has not moved on
+        ("drive.mp4 chunk 0 map", 0, False),
+    ]
+    bars.close()
+    assert all(bar.closed for bar in opened_bars)
