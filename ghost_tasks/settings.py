@@ -29,9 +29,10 @@ from ghost_tasks.errors import GhostError
 
 # Work units labeled side by side on one machine (`ghost label --workers`, the flows'
 # `max_workers`), each with its share of the cores. One unit keeps two COLMAP threads busy only
-# part of the time (a 600-frame synthetic clip's two units in turn at two threads: 160.9 s,
-# 1.6 cores busy on average); side by side at one thread each they took 141.8 s (0.88x;
-# docs/labeling.md, "Units side by side"). Each running unit holds its own peak memory.
+# part of the time: a 1200-frame synthetic clip's four units took 0.282 s per frame in turn at
+# two threads, 0.243 s two at a time at one thread each (2 cores; benchmarks/label_scaling.py
+# --workers 1 / 2, docs/labeling.md "Units side by side"). Each running unit holds its own
+# memory: peak RSS 1024 vs 838 MiB there.
 UNIT_WORKERS = 2
 
 
