@@ -63,6 +63,7 @@ def label_videos(
             unmapped(ingest_result.num_frames),
             unmapped(config),
             unmapped(execution.reuse_staged),
+            unmapped(execution.chunks_per_machine),
         )
         labeling_now.append((source, ingest_result, chunks))
     commits = {}

@@ -52,10 +52,20 @@ class Execution(BaseModel):
         True, description="reuse chunks an earlier run staged in the store (checked intact there)"
     )
 
+    @property
+    def remote(self) -> bool:
+        """Tasks run on the workers of a cluster at `address`, each machine its own."""
+        return self.runner != "threads" and bool(self.address)
+
+    @property
+    def chunks_per_machine(self) -> int:
+        """Chunks that share one machine's cores and scratch disk at a time."""
+        return 1 if self.remote else self.max_workers
+
     def colmap_threads(self, labeling: LabelSettings) -> int | None:
         """Share this machine's threads (default: its cores) between concurrent chunks, as
         `ghost label --workers` does; a remote cluster's workers take `threads` per chunk, or
         their own cores."""
-        if self.runner != "threads" and self.address:
+        if self.remote:
             return labeling.threads
-        return unit_threads(labeling.threads, self.max_workers)
+        return unit_threads(labeling.threads, self.chunks_per_machine)

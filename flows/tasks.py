@@ -120,11 +120,12 @@ def label_chunk(
     num_frames: int,
     config: LabelConfig,
     reuse_staged: bool = True,
+    units_at_once: int = 1,
 ) -> pipeline.ChunkOutcome:
     """SfM, camera height, masks and QC for one chunk; writes an uncommitted label shard."""
     progress = ProgressArtifact(f"{video_id} chunk {chunk.chunk_index}", step=1.0)
     outcome = pipeline.label_video_chunk(
-        store_uri, video_id, chunk, num_frames, config, progress, reuse_staged
+        store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once
     )
     progress(ProgressEvent(Stage.DONE, 1, 1))
     how = "reused the staged shard of an earlier run" if outcome.reused else f"in {outcome.seconds:.0f} s"

@@ -206,11 +206,13 @@ def label_video_chunk(
     config: LabelConfig,
     progress: Progress = no_progress,
     reuse_staged: bool = True,
+    units_at_once: int = 1,
 ) -> ChunkOutcome:
     """Label one chunk from the store's frames and write its (uncommitted) label shard.
 
     A chunk an earlier (failed or killed) run already staged in this store is reused when the
-    store confirms its shard intact; `reuse_staged=False` labels it again regardless."""
+    store confirms its shard intact; `reuse_staged=False` labels it again regardless.
+    `units_at_once`: units sharing this machine's scratch disk now, each counted as this one."""
     from storage import open_store
 
     store = open_store(store_uri)
@@ -224,7 +226,7 @@ def label_video_chunk(
                 "%s chunk %d: reusing staged shard %s", video_id, chunk.chunk_index, outcome.shard_uri
             )
             return outcome
-    _check_scratch(store.frame_bytes(video_id, chunk.start, chunk.stop), chunk)
+    _check_scratch(store.frame_bytes(video_id, chunk.start, chunk.stop), chunk, units_at_once)
     try:
         return _label_unit(store, video_id, chunk, num_frames, config, progress)
     finally:  # one unit's peak memory, however many units one process labels (issue 10)
@@ -284,19 +286,22 @@ def _label_unit(
     return replace(outcome, shard_uri=shard_uri)
 
 
-def _check_scratch(frame_bytes: int, chunk: Chunk) -> None:
+def _check_scratch(frame_bytes: int, chunk: Chunk, units_at_once: int = 1) -> None:
     """Refuse a unit whose scratch (frames + COLMAP database) cannot fit, before SfM starts:
-    COLMAP on a full disk fails deep inside, far from the reason."""
+    COLMAP on a full disk fails deep inside, far from the reason (SQLite's SIGBUS kills the
+    process). Units started together all see the disk still empty, so each counts them all."""
     import shutil
 
     folder = tempfile.gettempdir()
-    needed = frame_bytes + SFM_SCRATCH_BYTES_PER_FRAME * (chunk.stop - chunk.start)
+    needed = (frame_bytes + SFM_SCRATCH_BYTES_PER_FRAME * (chunk.stop - chunk.start)) * units_at_once
     free = shutil.disk_usage(folder).free
     if free < needed:
+        beside = f" with {units_at_once} units side by side" if units_at_once > 1 else ""
+        fewer = ", or label fewer units at once: --workers" if units_at_once > 1 else ""
         raise StorageFull(
             f"no space left for scratch in {folder}: unit {chunk.chunk_index} "
-            f"(frames {chunk.start}-{chunk.stop - 1}) needs about {needed:,} bytes, {free:,} free "
-            f"(set TMPDIR to a larger disk)"
+            f"(frames {chunk.start}-{chunk.stop - 1}) needs about {needed:,} bytes{beside}, "
+            f"{free:,} free (set TMPDIR to a larger disk{fewer})"
         )
 
 
@@ -387,7 +392,14 @@ def label_units(
             return None  # a unit failed (or the run was interrupted): start no more work
         try:
             return label_video_chunk(
-                store_uri, ingest.video_id, chunk, ingest.num_frames, unit_config, progress, reuse_staged
+                store_uri,
+                ingest.video_id,
+                chunk,
+                ingest.num_frames,
+                unit_config,
+                progress,
+                reuse_staged,
+                units_at_once=lanes,
             )
         except BaseException:
             failed.set()

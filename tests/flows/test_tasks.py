@@ -62,8 +62,8 @@ def test_transient_ingest_error_is_retried_and_input_error_is_not(monkeypatch):
 def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
     calls = []
 
-    def fake_label(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
-        calls.append((store_uri, reuse_staged))
+    def fake_label(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once):
+        calls.append((store_uri, reuse_staged, units_at_once))
         progress(ProgressEvent(Stage.MATCH, 1, 4, "chunk 0"))
         return ChunkOutcome(
             video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1
@@ -75,10 +75,10 @@ def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
 
     @flow
     def label_once(reuse: bool = True):
-        return tasks.label_chunk("memory://same", "video-x", chunk, 30, config, reuse, return_state=True)
+        return tasks.label_chunk("memory://same", "video-x", chunk, 30, config, reuse, 2, return_state=True)
 
     assert [label_once().name, label_once().name, label_once(reuse=False).name] == ["Completed"] * 3
-    assert calls == [("memory://same", True), ("memory://same", True), ("memory://same", False)]
+    assert calls == [("memory://same", True, 2), ("memory://same", True, 2), ("memory://same", False, 2)]
 
 
 def test_missing_ray_is_one_clear_error(monkeypatch):
@@ -108,6 +108,7 @@ def test_concurrent_chunks_share_this_machines_threads(monkeypatch):
     remote = Execution(runner="dask", address="tcp://10.0.0.5:8786", max_workers=4)
     assert remote.colmap_threads(LabelSettings()) is None  # remote workers use their own cores
     assert remote.colmap_threads(LabelSettings(threads=3)) == 3
+    assert (Execution(max_workers=3).chunks_per_machine, remote.chunks_per_machine) == (3, 1)
 
 
 def test_cli_maps_flags_to_the_label_config(capsys):

@@ -32,10 +32,11 @@ def config_with_threads(threads: int) -> LabelConfig:
 
 def test_units_run_side_by_side_each_with_its_share_of_the_threads(monkeypatch):
     both_running = threading.Barrier(2, timeout=10)  # passes only when two units run at once
-    seen = []
+    seen, scratch_shares = [], []
 
-    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
+    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once):
         seen.append((chunk.chunk_index, config.sfm.num_threads, threading.current_thread().name))
+        scratch_shares.append(units_at_once)
         if chunk.chunk_index < 2:
             both_running.wait()
         return outcome(chunk.chunk_index)
@@ -46,13 +47,15 @@ def test_units_run_side_by_side_each_with_its_share_of_the_threads(monkeypatch):
     assert sorted(index for index, _, _ in seen) == list(range(UNITS))
     assert {threads for _, threads, _ in seen} == {2}  # 4 threads shared by 2 units
     assert all(name.startswith("ghost-unit") for _, _, name in seen)
+    assert scratch_shares == [2] * UNITS  # each checks the scratch disk for both units running
 
 
 def test_one_worker_labels_in_turn_with_all_the_threads(monkeypatch):
     seen = []
 
-    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
+    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once):
         seen.append((chunk.chunk_index, config.sfm.num_threads, threading.current_thread()))
+        assert units_at_once == 1
         return outcome(chunk.chunk_index)
 
     monkeypatch.setattr(pipeline, "label_video_chunk", fake_unit)
@@ -64,7 +67,7 @@ def test_one_worker_labels_in_turn_with_all_the_threads(monkeypatch):
 def test_more_workers_than_units_keep_the_threads_for_the_units_there_are(monkeypatch):
     seen = []
 
-    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
+    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once):
         seen.append(config.sfm.num_threads)
         return outcome(chunk.chunk_index)
 
@@ -80,7 +83,7 @@ def test_a_failed_unit_stops_the_units_not_yet_started(monkeypatch):
     started = []
     unit_one_started, unit_zero_failed = threading.Event(), threading.Event()
 
-    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged):
+    def fake_unit(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once):
         started.append(chunk.chunk_index)
         if chunk.chunk_index == 0:
             unit_one_started.wait(10)

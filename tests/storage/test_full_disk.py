@@ -72,3 +72,27 @@ def test_a_full_scratch_disk_is_refused_before_sfm(small_disk, tmp_path, monkeyp
     ):
         pipeline.label_video_chunk(store_uri, ingest.video_id, ingest.chunks[0], ingest.num_frames, config)
     assert calls == [] and list(small_disk.iterdir()) == []  # refused before any scratch was written
+
+
+def test_units_side_by_side_count_each_others_scratch(small_disk, tmp_path, monkeypatch):
+    import tempfile
+
+    from ghost_tasks import pipeline
+    from tests.noise_video import ingested_noise_video
+
+    store_uri, config, ingest = ingested_noise_video(tmp_path, 30, (320, 240))
+    [chunk] = ingest.chunks
+    store = storage.open_store(store_uri)
+    one_unit = (
+        store.frame_bytes(ingest.video_id, chunk.start, chunk.stop)
+        + 30 * pipeline.SFM_SCRATCH_BYTES_PER_FRAME
+    )
+    grow(small_disk, f"{int(1.5 * one_unit) // 1024}k")  # room for one unit's scratch, not for two
+    monkeypatch.setattr(tempfile, "tempdir", str(small_disk))
+    labeled = []
+    monkeypatch.setattr(pipeline, "_label_unit", lambda *args: labeled.append(args) or "labeled")
+    label = pipeline.label_video_chunk
+    assert label(store_uri, ingest.video_id, chunk, ingest.num_frames, config, units_at_once=1) == "labeled"
+    with pytest.raises(StorageFull, match=r"with 2 units side by side, [0-9,]+ free .*--workers"):
+        label(store_uri, ingest.video_id, chunk, ingest.num_frames, config, units_at_once=2)
+    assert len(labeled) == 1
