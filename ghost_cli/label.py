@@ -10,7 +10,7 @@ import threading
 
 from ghost_cli.arguments import add_label_arguments, add_store_argument, label_values
 from ghost_tasks.errors import GhostError
-from ghost_tasks.progress import ProgressEvent
+from ghost_tasks.progress import ProgressEvent, Stage
 from ghost_tasks.settings import UNIT_WORKERS
 
 logger = logging.getLogger(__name__)
@@ -65,6 +65,9 @@ class StageBars:
             if stage != event.stage:
                 if bar is not None:
                     bar.close()
+                if event.stage is Stage.DONE:  # a finished unit leaves no bar behind
+                    self.bars.pop(event.detail, None)
+                    return
                 description = " ".join(part for part in (self.label, event.detail, event.stage.value) if part)
                 bar = tqdm(total=event.total or None, desc=description, unit=event.stage.unit, leave=False)
                 self.bars[event.detail] = (event.stage, bar)

@@ -94,12 +94,13 @@ def test_units_side_by_side_each_keep_their_bar(opened_bars):
         ProgressEvent(Stage.EXTRACT, 30, 30, "chunk 1"),
         ProgressEvent(Stage.MATCH, 40, 40, "chunk 0"),
         ProgressEvent(Stage.MAP, 0, 10, "chunk 0"),
+        ProgressEvent(Stage.DONE, 0, 1, "chunk 0"),
     ):
         bars(event)
     assert [(bar.desc, bar.n, bar.closed) for bar in opened_bars] == [
         ("drive.mp4 chunk 0 match", 40, True),  # closed by its own unit's next stage
         ("drive.mp4 chunk 1 extract", 30, False),  # still open: unit 1 has not moved on
-        ("drive.mp4 chunk 0 map", 0, False),
+        ("drive.mp4 chunk 0 map", 0, True),  # unit 0 done: its bar closed, no "done" bar opened
     ]
     bars.close()
     assert all(bar.closed for bar in opened_bars)
