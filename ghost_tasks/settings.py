@@ -29,7 +29,7 @@ from ghost_tasks.errors import GhostError
 
 # Work units labeled side by side on one machine (`ghost label --workers`, the flows'
 # `max_workers`), each with its share of the cores. One unit keeps two COLMAP threads busy only
-# part of the time: a 1200-frame synthetic clip's four units took 0.282 s per frame in turn at
+# part of the time (1.65 cores): a 1200-frame synthetic clip's four units took 0.282 s per frame in turn at
 # two threads, 0.243 s two at a time at one thread each (2 cores; benchmarks/label_scaling.py
 # --workers 1 / 2, docs/labeling.md "Units side by side"). Each running unit holds its own
 # memory: peak RSS 1024 vs 838 MiB there.
