@@ -34,8 +34,9 @@ class TrainConfig:
         0.1  # not in the paper (scooter: 1k of 21k frames held out); share of videos, by hash
     )
     # Not in the paper (issue 5 allows it): brightness/contrast/saturation +-20 %; 0 = off.
-    # Never flips: the driving side is part of the path. Off cost 0.12 Soft IoU on held-out real
-    # frames at 20 epochs (benchmarks/learn_real.py; docs/training.md, "The ablations").
+    # Never flips: the driving side is part of the path. Off cost 0.18 Soft IoU on held-out real
+    # frames at 20 epochs, two seeds each (0.086 vs 0.261; benchmarks/learn_real.py;
+    # docs/training.md, "The ablations").
     photometric: float = 0.2
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
     seed: int = 0  # initial weights (from scratch), shuffling and jitter
