@@ -132,8 +132,9 @@ LABEL_SETTINGS: tuple[LabelSetting, ...] = (
         "threads",
         "sfm.num_threads",
         int,
-        "COLMAP threads (default: all cores), shared by the work units labeled side by side "
-        "(ghost label --workers; the flows' max_workers)",
+        "SIFT extraction threads (default: all cores), shared by the work units labeled side by "
+        "side (ghost label --workers; the flows' max_workers); matching and mapping run on one, "
+        "the count at which COLMAP is repeatable",
     ),
 )
 SETTINGS_BY_NAME = {setting.name: setting for setting in LABEL_SETTINGS}
@@ -188,8 +189,13 @@ def _check_together(user: dict[str, Any], config: LabelConfig) -> None:
     """Rules between settings, and ranges argparse and the flow parameters do not check."""
     if user["fps"] <= 0 or user["source_fps"] <= 0:
         raise GhostError("--fps and --source-fps must be positive")
-    if user["chunk_frames"] < config.horizon_frames:  # shorter units would map more overlap than they label
-        raise GhostError(f"--chunk-frames must be at least {config.horizon_frames} (the mask horizon)")
+    # Shorter units would map more overlap than they label; the horizon is 5 s at the user's fps.
+    horizon_frames = int(round(config.masks.horizon_seconds * user["fps"]))
+    if user["chunk_frames"] < horizon_frames:
+        raise GhostError(
+            f"--chunk-frames must be at least {horizon_frames} (the mask horizon: "
+            f"{config.masks.horizon_seconds:g} s at {user['fps']:g} fps)"
+        )
     if user["threads"] is not None and user["threads"] < 1:
         raise GhostError(f"--threads must be at least 1, got {user['threads']}")
     if user["intrinsics"] is None:

@@ -42,6 +42,13 @@ PROGRESS_INTERVAL_S = 10.0  # issue 10: progress at least every 30 s during SfM
 REFIT_MAX_ITERATIONS = 30  # bundle adjustment of an `auto` candidate on the mapped model
 REFIT_MAX_ERROR_PX = 100.0  # a refit worse than this diverged
 RETRY_BELOW = 0.5  # a mapping that registers under this share of its frames is tried another way
+# Threads for the steps that are repeatable only on one thread (docs/labeling.md, "Reproducible
+# labels"): COLMAP 4.2's CPU matcher gave other matches for a few pairs in 1 run of 5 at two
+# threads, and the mapper's and bundle adjustments' multi-threaded Ceres sums in thread order, so
+# the same database mapped to another focal (1847 vs 1888 px). Extraction keeps `num_threads`:
+# its features are the same at any count once image ids are fixed in name order.
+MATCH_THREADS = 1
+SOLVER_THREADS = 1
 
 
 class SfmFailure(GhostError):
@@ -74,6 +81,7 @@ class SfmResult:
     camera_model: str
     model_dirs: tuple[Path, ...]  # COLMAP binary models, same order as `models`
     notes: tuple[str, ...]  # why a fallback or choice was made, for the QC summary
+    database: Path | None = None  # features and matches, for mapping again (`reconstruct(features=)`)
 
 
 @dataclass(frozen=True)
@@ -152,9 +160,13 @@ def reconstruct(
     work_dir: Path,
     config: SfmConfig,
     progress: Progress | None = None,
+    features: Path | None = None,
 ) -> SfmResult:
     """Reconstruct the frames `image_names` of `image_dir`; scratch files go to `work_dir`.
 
+    `features`: the database of an earlier `reconstruct` of the same frames and camera settings
+    (`SfmResult.database`); its features and matches are reused and only the mapping runs again
+    (another seed or initial pair: both are repeatable, so extraction and matching are too).
     `progress` hears Stage.EXTRACT (frames), MATCH (pairs) and MAP (frames registered) at
     least every PROGRESS_INTERVAL_S, and REFIT as each `auto` candidate is refit."""
     import pycolmap
@@ -167,12 +179,16 @@ def reconstruct(
         raise SfmFailure(f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}")
     notes: list[str] = []
     database = work_dir / "features.db"
-    _extract_features(database, image_dir, image_names, config, progress)
+    if features is None:
+        _extract_features(database, image_dir, image_names, config, progress)
+    else:
+        shutil.copyfile(features, database)
+    match = features is None
 
     if config.intrinsics is not None:
         model_name, params, prior = config.camera_model, tuple(config.intrinsics), True
     elif config.mapper == "incremental" and config.camera_model == "auto":
-        return _auto_incremental(database, image_dir, work_dir, config, notes, progress)
+        return _auto_incremental(database, image_dir, work_dir, config, notes, progress, match)
     elif config.mapper == "global":
         # GLOMAP needs a focal prior: a short incremental pass on the first frames gives it.
         model_name, params, calibration_notes = _self_calibrate(
@@ -193,6 +209,7 @@ def reconstruct(
         config,
         fixed=config.intrinsics is not None,
         progress=progress,
+        match=match,
     )
     notes.extend(attempt.notes)
     return _collect(database, attempt, model_name, work_dir / "sparse", notes, config)
@@ -205,11 +222,14 @@ def _auto_incremental(
     config: SfmConfig,
     notes: list[str],
     progress: Progress | None,
+    match: bool = True,
 ) -> SfmResult:
     """Map once with the first candidate, refit the others on that model, keep the best fit."""
     first, *others = _candidates_first_without_prior(config)
     _set_camera(database, first, None, False, config)
-    attempt = _match_and_map(database, image_dir, work_dir / "sparse", config, fixed=False, progress=progress)
+    attempt = _match_and_map(
+        database, image_dir, work_dir / "sparse", config, fixed=False, progress=progress, match=match
+    )
     notes.extend(attempt.notes)
     num_images = len(_mapped_names(database, replace(config, map_every=attempt.map_every)))  # it was given
     results = [(first, attempt, work_dir / "sparse")]
@@ -235,7 +255,7 @@ def _auto_incremental(
             results.append(
                 (
                     model_name,
-                    _refit(attempt, model_name, config.num_threads),
+                    _refit(attempt, model_name),
                     work_dir / f"sparse_{model_name}",
                 )
             )
@@ -289,12 +309,12 @@ def _adjust_whole(reconstruction, options) -> None:
     reconstruction.update_point_3d_errors()
 
 
-def _refit(attempt: _Attempt, model_name: str, num_threads: int) -> _Attempt:
+def _refit(attempt: _Attempt, model_name: str) -> _Attempt:
     """The same poses and points under another camera model, refined by bundle adjustment."""
     import pycolmap
 
     options = pycolmap.BundleAdjustmentOptions()
-    options.ceres.solver_options.num_threads = num_threads  # COLMAP's default: every core
+    options.ceres.solver_options.num_threads = SOLVER_THREADS  # COLMAP's default: every core
     options.refine_focal_length = True
     options.refine_extra_params = True
     options.refine_principal_point = False
@@ -368,6 +388,10 @@ def _extract_features(
     extraction.sift.max_num_features = config.max_num_features
     extraction.sift.first_octave = config.first_octave
     extraction.num_threads = config.num_threads
+    # Image ids in name order, before extracting: the extractor's threads would number images
+    # in the order they finish, and the mapper breaks ties by id (docs/labeling.md, "Reproducible").
+    pycolmap.Database.open(database).close()
+    pycolmap.import_images(database, image_dir, pycolmap.CameraMode.SINGLE, list(image_names), reader)
     with _Watcher(progress, Stage.EXTRACT, len(image_names), _count_rows(database, "keypoints")):
         pycolmap.extract_features(
             database,
@@ -414,10 +438,13 @@ def _match_and_map(
     config: SfmConfig,
     fixed: bool,
     progress: Progress | None = None,
+    match: bool = True,
 ) -> _Attempt:
-    """Match, then map 1 frame in `map_every`; every frame when that leaves most unregistered
-    (a short or poorly textured unit: too few frames for the mapper to start from)."""
-    _match(database, config, progress)
+    """Match (unless `match` is False: the database is matched), then map 1 frame in
+    `map_every`; every frame when that leaves most unregistered (a short or poorly textured
+    unit: too few frames for the mapper to start from)."""
+    if match:
+        _match(database, config, progress)
     attempt = _map_from_either_init(database, image_dir, out_dir, config, fixed, progress)
     num_mapped = len(_mapped_names(database, config))
     if attempt.map_every == 1 or attempt.registered >= RETRY_BELOW * num_mapped:
@@ -528,11 +555,11 @@ def _register_between(database: Path, attempt: _Attempt, config: SfmConfig) -> t
         if not skipped or not attempt.reconstructions:
             return attempt, None
         pipeline = pycolmap.IncrementalPipelineOptions()
-        pipeline.num_threads = config.num_threads  # its global BA's; COLMAP's default: every core
+        pipeline.num_threads = SOLVER_THREADS  # its global BA's; COLMAP's default: every core
         options = pipeline.get_mapper()
         options.abs_pose_refine_focal_length = False  # one camera per video: a frame does not move it
         options.abs_pose_refine_extra_params = False
-        options.num_threads = config.num_threads
+        options.num_threads = SOLVER_THREADS
         options.random_seed = config.random_seed
         triangulation = pipeline.get_triangulation()
         remaining = list(skipped)
@@ -593,11 +620,11 @@ def _match(database: Path, config: SfmConfig, progress: Progress | None = None) 
         db.close()
     matching = pycolmap.FeatureMatchingOptions()
     matching.sift.max_ratio = config.max_ratio
-    matching.num_threads = config.num_threads
+    matching.num_threads = MATCH_THREADS
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = config.overlap
     pairing.quadratic_overlap = config.quadratic_overlap
-    pairing.num_threads = config.num_threads
+    pairing.num_threads = MATCH_THREADS
     verification = pycolmap.TwoViewGeometryOptions()
     verification.min_num_inliers = config.min_num_inliers
     verification.ransac.random_seed = config.random_seed
@@ -628,7 +655,7 @@ def _map(
     thinned = len(mapped) < _num_images(database)
     if config.mapper == "global":
         options = pycolmap.GlobalPipelineOptions()
-        options.num_threads = config.num_threads
+        options.num_threads = SOLVER_THREADS
         options.random_seed = config.random_seed
         options.min_model_size = config.min_model_frames
         if fixed:
@@ -638,10 +665,10 @@ def _map(
             reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
     else:
         options = pycolmap.IncrementalPipelineOptions()
-        options.num_threads = config.num_threads
+        options.num_threads = SOLVER_THREADS
         options.random_seed = config.random_seed
         options.min_model_size = config.min_model_frames
-        options.mapper.num_threads = config.num_threads
+        options.mapper.num_threads = SOLVER_THREADS
         options.mapper.random_seed = config.random_seed
         options.ba_global_frames_ratio = config.ba_global_frames_ratio
         options.ba_global_points_ratio = config.ba_global_points_ratio
@@ -772,7 +799,7 @@ def _collect(
         model_dirs.append(model_dir)
     if not models:
         notes.append("no model reached the minimum size")
-    return SfmResult(tuple(models), model_name, tuple(model_dirs), tuple(notes))
+    return SfmResult(tuple(models), model_name, tuple(model_dirs), tuple(notes), database)
 
 
 def to_sparse_model(reconstruction, model_id: int) -> SparseModel:

@@ -49,6 +49,10 @@ def test_each_setting_lands_where_it_says():
     [
         ({"fps": 0}, "--fps and --source-fps must be positive"),
         ({"chunk_frames": 10}, "--chunk-frames must be at least 50"),
+        (
+            {"chunk_frames": 60, "fps": 20},
+            r"--chunk-frames must be at least 100 \(the mask horizon: 5 s at 20 fps\)",
+        ),
         ({"mapper": "fancy"}, "--mapper must be one of incremental, global"),
         ({"fps": "fast"}, "--fps must be a float"),
         ({"threads": 0}, "--threads must be at least 1"),
@@ -60,9 +64,14 @@ def test_each_setting_lands_where_it_says():
     ],
 )
 def test_bad_values_are_one_line_user_errors(values, message):
+    """Each is what a user typed; the message names the flag and the rule."""
     with pytest.raises(GhostError, match=message) as error:
         label_config(values)
     assert "\n" not in str(error.value)
+
+
+def test_the_horizon_rule_reads_the_users_fps():
+    assert label_config({"fps": 5, "chunk_frames": 30}).frames.chunk_frames == 30  # 5 s at 5 fps: 25
 
 
 @pytest.mark.parametrize(

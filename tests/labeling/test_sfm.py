@@ -208,3 +208,74 @@ def test_the_mapper_gets_the_video_settings_of_the_config(tmp_path, monkeypatch)
         options.mapper.ba_global_ignore_redundant_points3D is config.ba_global_ignore_redundant_points is True
     )
     assert options.mapper.init_min_tri_angle == config.relaxed_init_min_tri_angle
+
+
+def test_image_ids_follow_the_frame_names_whatever_thread_finishes_first(tmp_path):
+    """COLMAP's extractor numbers images as its threads finish them, and the mapper breaks ties by
+    id: the same frames then map differently run to run. Heavy (textured) and light (flat) frames
+    alternate here, so on two threads the light ones finish first."""
+    import cv2
+    import pycolmap
+
+    from ghost_tasks import sfm
+
+    rng = np.random.default_rng(0)
+    names = []
+    for index in range(24):
+        image = (
+            rng.integers(0, 255, (360, 640), np.uint8)
+            if index % 2 == 0
+            else np.full((360, 640), 128, np.uint8)
+        )
+        names.append(f"{index:06d}.png")
+        cv2.imwrite(str(tmp_path / names[-1]), image)
+    database = tmp_path / "features.db"
+    sfm._extract_features(database, tmp_path, names, SfmConfig(num_threads=2))
+    db = pycolmap.Database.open(database)
+    try:
+        images = sorted((image.image_id, image.name) for image in db.read_all_images())
+        assert [name for _, name in images] == names
+        assert all(db.num_keypoints_for_image(image_id) > 0 for image_id, _ in images[::2])
+    finally:
+        db.close()
+
+
+def test_matching_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeypatch):
+    """Extraction takes the unit's threads; matching, mapping and bundle adjustment one (COLMAP's
+    CPU matcher and multi-threaded Ceres are not repeatable: docs/labeling.md)."""
+    import pycolmap
+
+    from ghost_tasks import sfm
+
+    seen = {}
+
+    def fake_match(database, matching_options, pairing_options, verification_options, device):
+        seen["match"] = (matching_options.num_threads, pairing_options.num_threads)
+
+    def fake_mapping(database, image_dir, out_dir, options, next_image_callback=None):
+        seen["map"] = (options.num_threads, options.mapper.num_threads)
+        return {}
+
+    names = [f"{index:06d}.png" for index in range(30)]
+    monkeypatch.setattr(pycolmap, "match_sequential", fake_match)
+    monkeypatch.setattr(pycolmap, "incremental_mapping", fake_mapping)
+    monkeypatch.setattr(pycolmap.Database, "open", lambda path: _FakeDatabase(len(names)))
+    monkeypatch.setattr(sfm, "_all_names", lambda database: names)
+    config = SfmConfig(num_threads=8)
+    sfm._match(tmp_path / "db", config)
+    sfm._map(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
+    assert seen == {"match": (1, 1), "map": (1, 1)}
+
+
+class _FakeDatabase:
+    def __init__(self, images: int) -> None:
+        self.images = images
+
+    def clear_matches(self) -> None: ...
+
+    def clear_two_view_geometries(self) -> None: ...
+
+    def num_images(self) -> int:
+        return self.images
+
+    def close(self) -> None: ...
