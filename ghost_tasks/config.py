@@ -97,12 +97,13 @@ class SfmConfig:
     # failed default first attempt mapped every straight unit twice (issue 10, measured in
     # docs/labeling.md, "Speed and scale").
     relaxed_init_first: bool = True
-    # When the largest model's frames disagree on the camera height (QcConfig.max_height_spread),
-    # map once more from the other initial pair and keep the more consistent model. Measured on
-    # issue 14's 45 deg clip under COLMAP's global BA defaults: relaxed first gave a bent model
-    # (focal 451 px for 773, spread 46 %, IoU 0.62), default first a right one (784 px, spread
-    # 0.7 %, IoU 0.99). Costs one more reconstruction, only for a model QC would reject anyway.
-    remap_inconsistent: bool = True
+    # When this share of a unit's frames is nulled by a window rule (QcConfig: the mapping is bent),
+    # the unit is mapped again from the same features: the other initial pair first, then
+    # `remap_seeds` other seeds, at most `remap_attempts` mappings; the one with most ok labels
+    # is kept (docs/labeling.md, "Correct before discarding").
+    remap_when_implausible: float = 0.05
+    remap_seeds: int = 2
+    remap_attempts: int = 3
     # COLMAP runs a global bundle adjustment each time the model grows by 10 % (ratio 1.1);
     # on video the local BA already holds the new frames: 1.4 mapped the same 150 frames in
     # 20.8 vs 29.1 s with the same focal (320.9 vs 321.0 px, truth 320; docs/labeling.md).
@@ -168,15 +169,27 @@ class QcConfig:
     stationary_travel_fraction: float = 0.5
     min_mask_fraction: float = 1e-4  # a mask smaller than this share of the image is not valid
     min_future_fraction: float = 0.5  # share of the horizon that must be registered in the model
-    # A model whose frames disagree on the camera height is not one rigid scene: a focal
-    # self-calibrated wrong bends it (issue 14's 45 deg lens: focal 451 px for 773, per-frame
-    # heights spread 46 % around their median, masks IoU 0.62, all passed as ok). Correct models
-    # spread 0.3-2.5 % (the 11-clip sweep and 6 narrow-lens renderings, docs/labeling.md),
-    # 2.9-3.3 % (KITTI-03) and 3.7 % (a straight 45 deg clip whose focal is free but whose masks
-    # are right). A mask drawn with a height 15 % off is 15 % too wide and too low, which alone
-    # costs about the 0.15 IoU the p10 goal (0.85) allows; above this spread (median |h_i - h| / h)
-    # every frame of the model is `null`.
-    max_height_spread: float = 0.15
+    # Paper §III-C: the camera is rigidly mounted on a car that follows a kinematic bicycle model.
+    # Each frame's own 5 s window is held to that (ghost_tasks/motion.py), never the whole model:
+    # - its direction of travel lies near its optical axis: a forward dashcam faces within ~10 deg
+    #   of the car's heading, and the sideslip ahead of the rear axle adds <= ~15 deg at the
+    #   tightest turns (KITTI-03's true poses: at most 7.6 deg);
+    max_off_axis_deg: float = 25.0
+    # - its path starts in front of the camera: at the first visible road (the bottom row under
+    #   the principal point) within one ribbon width of the camera, beyond what its turn explains;
+    max_near_end_widths: float = 1.0
+    # - the camera turns with its path: every window frame's direction of travel stays within this
+    #   of the model's median one, beyond the sideslip its curvature allows, atan(lever x curvature);
+    heading_noise_deg: float = 5.0
+    sideslip_lever: float = 3.0  # camera heights: a windscreen camera up to ~3 m ahead of the rear axle
+    # - its path turns no tighter than a car can: a radius of at least this many camera heights
+    #   (a car's tightest, ~4-5 m at the rear axle, is >= 2.5 heights for cameras up to 2 m;
+    #   KITTI-03's sharp right turn is 3.6). A kink tighter than that is a pose glitch.
+    min_turn_radius: float = 2.0
+    travel_chord: float = 2.0  # camera heights of path one direction of travel is measured over
+    # - the window's own per-frame heights agree (median |h_j - h| / h): a bent stretch of a model
+    #   puts the road at different depths below its cameras.
+    max_window_height_spread: float = 0.35
 
 
 @dataclass(frozen=True)

@@ -53,10 +53,13 @@ def image_folder_files(folder: Path) -> list[Path]:
 
 
 def fitted_size(width: int, height: int, box: tuple[int, int] | None) -> tuple[int, int]:
-    """The size that fits (width, height) inside `box` keeping the aspect ratio.
+    """The size that fits (width, height) inside `box` keeping the aspect ratio, up or down.
 
     Stretching would make pixels non-square, which single-focal camera models (the paper's
     SIMPLE_RADIAL_FISHEYE among them) cannot represent; 16:9 sources get exactly 1280x720.
+    Smaller sources are enlarged, as the paper resizes every video to 720x1280: SfM on a real
+    640x360 dashcam clip registered 0 of 74 frames at its own size and all 74 at 1280x720
+    (docs/labeling.md, "Frames").
     """
     if box is None:
         return width, height

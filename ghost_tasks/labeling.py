@@ -13,13 +13,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ghost_tasks.camera_height import HeightEstimate, estimate_camera_height
-from ghost_tasks.config import LabelConfig
+from ghost_tasks import geometry
+from ghost_tasks.camera_height import HeightEstimate, estimate_camera_height, height_spread
+from ghost_tasks.config import LabelConfig, SfmConfig
 from ghost_tasks.frames import Chunk
 from ghost_tasks.keyframes import select_keyframes
 from ghost_tasks.masks import FutureTrack, ends_below_view, future_track, render_trajectory_mask
+from ghost_tasks.motion import ModelMotion, bottom_ray_slope, frame_motion, model_motion
 from ghost_tasks.progress import Progress, ProgressEvent, Stage
-from ghost_tasks.qc import classify_before_mask, classify_mask
+from ghost_tasks.qc import FrameEvidence, classify_before_mask, classify_mask
 from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct
 
 logger = logging.getLogger(__name__)
@@ -33,6 +35,7 @@ class FrameLabel:
     model_id: int | None
     camera_height: float | None  # model units of the frame's model
     mask: np.ndarray | None  # 0/255 uint8, frame size; only for status ok
+    window_rule: str = ""  # the window rule that nulled it (qc.WINDOW_RULES), "" otherwise
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,8 @@ def label_chunk(
     def report(stage: Stage) -> None:
         now = time.perf_counter()
         if clock["stage"] is not None:
-            stage_seconds[clock["stage"].value] = now - clock["since"]
+            key = clock["stage"].value  # a unit mapped again passes its stages again: summed
+            stage_seconds[key] = stage_seconds.get(key, 0.0) + now - clock["since"]
         clock["stage"], clock["since"] = stage, now
         notify(ProgressEvent(stage, 0, 1))
 
@@ -88,25 +92,38 @@ def label_chunk(
     )
     image_dir = frame_paths[0].parent
     names = [frame_paths[index - chunk.start].name for index in keyframes]
-    sfm = _reconstruct(image_dir, names, work_dir, config, notify, chunk.chunk_index)
-    report(Stage.HEIGHT)
-    heights = _estimate_heights(sfm, config)
-    sfm, heights = _remap_if_inconsistent(
-        sfm, heights, image_dir, names, work_dir, config, notify, chunk.chunk_index
-    )
-    report(Stage.MASKS)
-    labels = label_frames(
-        range(chunk.own_start, chunk.own_stop), num_video_frames, keyframe_of, sfm.models, heights, config
+    owned = range(chunk.own_start, chunk.own_stop)
+
+    def attempt(sfm_config: SfmConfig, folder: Path, features: Path | None) -> _Mapping:
+        if features is not None:
+            report(Stage.SFM)  # mapping again
+        sfm = _reconstruct(
+            image_dir, names, folder, replace(config, sfm=sfm_config), notify, chunk.chunk_index, features
+        )
+        report(Stage.HEIGHT)
+        heights = _estimate_heights(sfm, config)
+        report(Stage.MASKS)
+        labels = label_frames(owned, num_video_frames, keyframe_of, sfm.models, heights, config)
+        return _Mapping(sfm, heights, labels)
+
+    chosen = _map_again_if_implausible(
+        attempt(config.sfm, work_dir, None), attempt, work_dir, config, chunk.chunk_index
     )
     report(Stage.DONE)
-    return ChunkLabels(chunk, labels, sfm, heights, keyframe_local, stage_seconds)
+    return ChunkLabels(chunk, chosen.labels, chosen.sfm, chosen.heights, keyframe_local, stage_seconds)
 
 
 def _reconstruct(
-    image_dir: Path, names: list[str], work_dir: Path, config: LabelConfig, notify: Progress, chunk_index: int
+    image_dir: Path,
+    names: list[str],
+    work_dir: Path,
+    config: LabelConfig,
+    notify: Progress,
+    chunk_index: int,
+    features: Path | None = None,
 ) -> SfmResult:
     try:
-        return reconstruct(image_dir, names, work_dir, config.sfm, notify)
+        return reconstruct(image_dir, names, work_dir, config.sfm, notify, features)
     except SfmFailure as failure:
         # A chunk SfM cannot reconstruct still gets labels: every frame unregistered, with why.
         logger.warning("chunk %d: %s", chunk_index, failure)
@@ -117,50 +134,74 @@ def _estimate_heights(sfm: SfmResult, config: LabelConfig) -> dict[int, HeightEs
     return {model.model_id: estimate_camera_height(model, config.height) for model in sfm.models}
 
 
-def _largest_model_spread(sfm: SfmResult, heights: dict[int, HeightEstimate]) -> float | None:
-    return heights[sfm.models[0].model_id].spread if sfm.models else None
+@dataclass(frozen=True, eq=False)
+class _Mapping:
+    """One mapping of a unit and the labels it gives."""
+
+    sfm: SfmResult
+    heights: dict[int, HeightEstimate]
+    labels: tuple[FrameLabel, ...]
+
+    @property
+    def ok(self) -> int:
+        return sum(label.status == "ok" for label in self.labels)
+
+    @property
+    def implausible(self) -> int:
+        """Frames a forward dashcam could not have driven: the sign of a bent mapping."""
+        return sum(label.window_rule != "" for label in self.labels)
 
 
-def _remap_if_inconsistent(
-    sfm: SfmResult,
-    heights: dict[int, HeightEstimate],
-    image_dir: Path,
-    names: list[str],
+def _map_again_if_implausible(
+    first: _Mapping,
+    attempt,
     work_dir: Path,
     config: LabelConfig,
-    notify: Progress,
     chunk_index: int,
-) -> tuple[SfmResult, dict[int, HeightEstimate]]:
-    """Map once more, from the other initial pair, when the largest model's heights disagree.
+) -> _Mapping:
+    """Map the unit again from the same features when its windows say the mapping is bent.
 
-    QC would null every frame of such a model (`QcConfig.max_height_spread`); a bent model is one
-    outcome of a chaotic mapper, and another start usually is not bent (docs/labeling.md, issue 14)."""
-    spread = _largest_model_spread(sfm, heights)
-    if not config.sfm.remap_inconsistent or spread is None or spread <= config.qc.max_height_spread:
-        return sfm, heights
-    other = replace(config.sfm, relaxed_init_first=not config.sfm.relaxed_init_first)
-    start = "relaxed" if other.relaxed_init_first else "default"
-    logger.warning(
-        "chunk %d: camera heights spread %.0f%% (limit %.0f%%): mapping again from the %s initial pair",
-        chunk_index,
-        100 * spread,
-        100 * config.qc.max_height_spread,
-        start,
+    A bent mapping is one outcome of a chaotic mapper (a wrong self-calibrated focal), and
+    another initial pair or seed is usually not bent (docs/labeling.md, "Correct before
+    discarding"). Each retry reuses the features and matches, so it costs one mapping; the
+    mapping with the most `ok` labels is kept: QC nulls what a bent mapping draws."""
+    share = first.implausible / max(len(first.labels), 1)
+    variants = _remap_variants(config.sfm)
+    if share < config.sfm.remap_when_implausible or first.sfm.database is None or not variants:
+        return first
+    tried = [first]
+    for index, (name, variant) in enumerate(variants):
+        logger.warning(
+            "chunk %d: %d of %d frames implausible; mapping again (%s)",
+            chunk_index,
+            tried[-1].implausible,
+            len(first.labels),
+            name,
+        )
+        tried.append(attempt(variant, work_dir / f"remap{index + 1}", first.sfm.database))
+        if tried[-1].implausible == 0:
+            break
+    kept = max(range(len(tried)), key=lambda index: tried[index].ok)  # the first of equals
+    names = ["first mapping"] + [name for name, _ in variants]
+    summary = "; ".join(
+        f"{names[index]}: {mapping.ok} ok, {mapping.implausible} implausible"
+        for index, mapping in enumerate(tried)
     )
-    remapped = _reconstruct(
-        image_dir, names, work_dir / "remap", replace(config, sfm=other), notify, chunk_index
-    )
-    remapped_heights = _estimate_heights(remapped, config)
-    remapped_spread = _largest_model_spread(remapped, remapped_heights)
-    better = remapped_spread is not None and remapped_spread < spread
-    note = (
-        f"camera heights spread {spread:.1%} (limit {config.qc.max_height_spread:.0%}); "
-        f"mapped again from the {start} initial pair: "
-        + (f"spread {remapped_spread:.1%}" if remapped_spread is not None else "no model")
-        + (", kept" if better else ", first model kept")
-    )
-    chosen, chosen_heights = (remapped, remapped_heights) if better else (sfm, heights)
-    return replace(chosen, notes=chosen.notes + (note,)), chosen_heights
+    note = f"mapped again ({summary}): kept the {names[kept]}"
+    best = tried[kept]
+    logger.info("chunk %d: %s", chunk_index, note)
+    return replace(best, sfm=replace(best.sfm, notes=best.sfm.notes + (note,)))
+
+
+def _remap_variants(sfm: SfmConfig) -> list[tuple[str, SfmConfig]]:
+    """Mappings to try on a bent unit, in order: the other initial pair, then other seeds."""
+    other = "default" if sfm.relaxed_init_first else "relaxed"
+    variants = [(f"{other} initial pair", replace(sfm, relaxed_init_first=not sfm.relaxed_init_first))]
+    variants += [
+        (f"seed {sfm.random_seed + offset}", replace(sfm, random_seed=sfm.random_seed + offset))
+        for offset in range(1, sfm.remap_seeds + 1)
+    ]
+    return variants[: sfm.remap_attempts]
 
 
 def label_frames(
@@ -175,10 +216,27 @@ def label_frames(
 
     `label_chunk` calls it with what SfM and the height step found; the accuracy sweep
     (benchmarks/label_sweep.py) calls it with true heights or true poses substituted, to measure
-    how much of the error each step owns (issue 14). `keyframe_of` covers the whole video."""
+    how much of the error each step owns. `keyframe_of` covers the whole video."""
+    motions = {model.model_id: _model_motion(model, heights[model.model_id], config) for model in models}
+    slopes = {model.model_id: bottom_ray_slope(model.camera) for model in models}
     return tuple(
-        _label_frame(frame_index, num_video_frames, keyframe_of, models, heights, config)
+        _label_frame(frame_index, num_video_frames, keyframe_of, models, heights, motions, slopes, config)
         for frame_index in frame_indices
+    )
+
+
+def _model_motion(model: SparseModel, height: HeightEstimate, config: LabelConfig) -> ModelMotion | None:
+    """The model's directions of travel, measured in its own units through its camera height."""
+    if height.camera_height is None:
+        return None
+    scale = height.camera_height
+    return model_motion(
+        model.rotations,
+        model.translations,
+        chord=config.qc.travel_chord * scale,
+        lever=config.qc.sideslip_lever * scale,
+        noise_deg=config.qc.heading_noise_deg,
+        min_radius=config.qc.min_turn_radius * scale,
     )
 
 
@@ -188,15 +246,21 @@ def _label_frame(
     keyframe_of: np.ndarray,
     models: tuple[SparseModel, ...],
     heights: dict[int, HeightEstimate],
+    motions: dict[int, ModelMotion | None],
+    slopes: dict[int, float],
     config: LabelConfig,
 ) -> FrameLabel:
     horizon = config.horizon_frames
     track, model = _best_track(frame_index, keyframe_of, models, horizon)
     height = heights[model.model_id] if model is not None else None
     camera_height = height.camera_height if height is not None else None
-    spread = height.spread if height is not None else None
+    evidence = FrameEvidence()
+    if track is not None and camera_height is not None:
+        evidence = _frame_evidence(
+            track, model, height, motions[model.model_id], slopes[model.model_id], config
+        )
     status = classify_before_mask(
-        frame_index, num_video_frames, horizon, track, camera_height, config.qc, height_spread=spread
+        frame_index, num_video_frames, horizon, track, camera_height, config.qc, evidence
     )
     mask = None
     if status is None:
@@ -209,7 +273,35 @@ def _label_frame(
         model_id=model.model_id if model is not None else None,
         camera_height=camera_height,
         mask=mask if status.status == "ok" else None,
+        window_rule=status.rule,
     )
+
+
+def _frame_evidence(
+    track: FutureTrack,
+    model: SparseModel,
+    height: HeightEstimate,
+    motion: ModelMotion,
+    bottom_slope: float,
+    config: LabelConfig,
+) -> FrameEvidence:
+    """What the frame's own window says: its motion, and how its frames agree on the height."""
+    camera_height = height.camera_height
+    ground = geometry.ground_track(track.centers, track.downs, camera_height)
+    frame_motion_ = frame_motion(
+        motion,
+        track.rows,
+        model.frame_indices,
+        ground @ track.rotation.T + track.translation,
+        camera_height,
+        bottom_slope,
+        config.masks.width_factor * camera_height,
+    )
+    window = np.unique(model.frame_indices[track.rows])
+    window_heights = np.array(
+        [height.per_frame[int(frame)] for frame in window if int(frame) in height.per_frame]
+    )
+    return FrameEvidence(frame_motion_, height_spread(window_heights))
 
 
 def _best_track(

@@ -1,13 +1,16 @@
 """Trajectory masks: the next 5 s of camera centres, dropped to the road, drawn as a ribbon.
 
-Paper §III-C: P_ground = P_cam + H_cam e_y, e_y the current camera's down axis; ribbon width
-1.5 x H_cam; projected through the estimated camera, distortion included. Stationary frames
-share their keyframe's pose (see keyframes.py), so a frame's future is looked up through it.
+Paper §III-C: P_ground = P_cam + H_cam e_y, e_y "directed downward within the camera's local
+reference frame": each future centre drops along its own camera's down axis, which follows the
+road's pitch over the 5 s (on KITTI-03 the current camera's axis for all of them cost 0.011 IoU,
+docs/labeling.md, "Masks"). Ribbon width 1.5 x H_cam; projected through the estimated camera,
+distortion included. Stationary frames share their keyframe's pose (see keyframes.py), so a
+frame's future is looked up through it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,6 +31,13 @@ class FutureTrack:
     centers: np.ndarray  # (K, 3) the frame's centre then its registered future centres
     registered_fraction: float  # share of the horizon's frames that the model registered
     travel: float  # path length of `centers`, model units
+    rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # model rows of `centers`
+    down_axes: np.ndarray | None = None  # (K, 3) each centre's own down axis; None: the frame's own for all
+
+    @property
+    def downs(self) -> np.ndarray:
+        """The down axis each centre drops along: its own camera's, or the frame's for all."""
+        return self.rotation[1, :] if self.down_axes is None else self.down_axes
 
 
 def future_track(
@@ -53,6 +63,8 @@ def future_track(
         centers=centers,
         registered_fraction=registered_fraction,
         travel=travel,
+        rows=rows,
+        down_axes=geometry.down_axes(model.rotations[rows]),
     )
 
 
@@ -75,9 +87,8 @@ def render_track_mask(
     track: FutureTrack, camera_height: float, camera: Camera, config: MaskConfig
 ) -> np.ndarray:
     """The same ribbon through any camera: evaluation draws its straight-ahead prior here."""
-    down = track.rotation[1, :]  # the current camera's down axis in world coordinates
-    ground = geometry.ground_track(track.centers, down, camera_height)
-    return draw_ribbon(track.rotation, track.translation, ground, down, camera, camera_height, config)
+    ground = geometry.ground_track(track.centers, track.downs, camera_height)
+    return draw_ribbon(track.rotation, track.translation, ground, track.downs, camera, camera_height, config)
 
 
 def draw_ribbon(
@@ -111,7 +122,8 @@ def ends_below_view(track: FutureTrack, camera_height: float, model: SparseModel
     """Whether the path's last ground point is ahead of the camera but under the image."""
     from ghost_tasks.camera import project_points
 
-    down = track.rotation[1, :]
-    end = geometry.ground_track(track.centers[-1:], down, camera_height)
+    end = geometry.ground_track(
+        track.centers[-1:], np.broadcast_to(track.downs, track.centers.shape)[-1:], camera_height
+    )
     pixels, valid = project_points(model.camera, end @ track.rotation.T + track.translation)
     return bool(valid[0] and pixels[0, 1] >= model.camera.height)

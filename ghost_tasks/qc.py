@@ -1,8 +1,10 @@
 """Quality control: a status and a reason for every frame, and a per-video summary.
 
 Statuses: ok, stationary (did not move over the horizon: a legitimate stop), null (moved, yet
-no valid mask: the paper's "null frames"), unregistered (SfM left it out), no_future (the
-video ends before the horizon does).
+no valid mask: the paper's "null frames", and frames whose own window a forward dashcam could
+not have driven), unregistered (SfM left it out), no_future (the video ends before the horizon
+does). Every rule looks at the frame's own 5 s window, never at the whole model, so a bent
+stretch nulls its frames and leaves the rest of the unit labeled.
 """
 
 from __future__ import annotations
@@ -13,9 +15,23 @@ import numpy as np
 
 from ghost_tasks.config import QcConfig
 from ghost_tasks.masks import FutureTrack
+from ghost_tasks.motion import FrameMotion
 from storage.schema import STATUSES, frames_with_future, label_yield
 
-__all__ = ["STATUSES", "FrameStatus", "classify_before_mask", "classify_mask", "summarize"]
+__all__ = ["STATUSES", "FrameEvidence", "FrameStatus", "classify_before_mask", "classify_mask", "summarize"]
+
+
+@dataclass(frozen=True)
+class FrameEvidence:
+    """What the frame's window says beyond its track (None: not measured)."""
+
+    motion: FrameMotion | None = None
+    window_height_spread: float | None = None  # median |h_j - h| / h over the window's own heights
+
+
+# The rules that look at a frame's window (`_implausible`): a frame they null could be labeled by
+# a mapping that is not bent, so labeling maps such a unit again (labeling._map_again_if_implausible).
+WINDOW_RULES = ("off_axis", "near_end", "turn_radius", "heading", "window_heights")
 
 
 @dataclass(frozen=True)
@@ -23,6 +39,7 @@ class FrameStatus:
     frame_index: int
     status: str
     reason: str
+    rule: str = ""  # which of WINDOW_RULES nulled the frame, "" for every other status
 
 
 def classify_before_mask(
@@ -32,12 +49,12 @@ def classify_before_mask(
     track: FutureTrack | None,
     camera_height: float | None,
     config: QcConfig,
-    height_spread: float | None = None,
+    evidence: FrameEvidence = FrameEvidence(),
 ) -> FrameStatus | None:
     """Status from the cheap checks, or None when the frame's mask should be drawn.
 
-    `height_spread` is how much the model's frames disagree on the camera height
-    (`HeightEstimate.spread`): fewer but right labels, so an inconsistent model labels nothing."""
+    Fewer but right labels: a frame whose window a rigidly mounted forward camera could not have
+    driven (`evidence`) is null with the reason, whatever the rest of its model does."""
     if frame_index + horizon_frames >= num_video_frames:
         return FrameStatus(
             frame_index, "no_future", f"video ends {num_video_frames - 1 - frame_index} frames later"
@@ -46,13 +63,6 @@ def classify_before_mask(
         return FrameStatus(frame_index, "unregistered", "frame not in any SfM model")
     if camera_height is None:
         return FrameStatus(frame_index, "null", "no ground points to estimate the camera height")
-    if height_spread is not None and height_spread > config.max_height_spread:
-        return FrameStatus(
-            frame_index,
-            "null",
-            f"model inconsistent: its frames' camera heights spread {height_spread:.0%} "
-            f"(limit {config.max_height_spread:.0%}; a wrongly self-calibrated focal bends the scene)",
-        )
     if track.travel < config.stationary_travel_fraction * camera_height:
         return FrameStatus(
             frame_index, "stationary", f"travel {track.travel / camera_height:.2f} x height over the horizon"
@@ -60,6 +70,45 @@ def classify_before_mask(
     if track.registered_fraction < config.min_future_fraction:
         return FrameStatus(
             frame_index, "null", f"only {track.registered_fraction:.0%} of the horizon registered"
+        )
+    implausible = _implausible(evidence, camera_height, config)
+    if implausible is None:
+        return None
+    rule, reason = implausible
+    return FrameStatus(frame_index, "null", reason, rule)
+
+
+def _implausible(evidence: FrameEvidence, camera_height: float, config: QcConfig) -> tuple[str, str] | None:
+    """(rule, reason) when a forward dashcam could not have driven this window, else None."""
+    motion = evidence.motion
+    if motion is not None:
+        if motion.off_axis_deg > config.max_off_axis_deg:
+            return "off_axis", (
+                f"implausible path: it leaves {motion.off_axis_deg:.0f} deg off the camera's axis "
+                f"(a forward dashcam: at most {config.max_off_axis_deg:.0f})"
+            )
+        if motion.near_end_widths is not None and motion.near_end_widths > config.max_near_end_widths:
+            return "near_end", (
+                f"implausible path: it starts {motion.near_end_widths:.1f} ribbon widths beside the camera "
+                f"(at most {config.max_near_end_widths:g})"
+            )
+        radius = motion.tightest_radius / camera_height
+        if radius < config.min_turn_radius:
+            return "turn_radius", (
+                f"implausible path: it turns tighter than a car can, a radius of {radius:.1f} camera heights "
+                f"at frame {motion.tightest_frame} (at least {config.min_turn_radius:g})"
+            )
+        if motion.heading_excess_deg > 0.0:
+            excess, frame = motion.heading_excess_deg, motion.heading_excess_frame
+            return "heading", (
+                f"inconsistent window: the camera does not turn with its path "
+                f"({excess:.0f} deg beyond the sideslip at frame {frame})"
+            )
+    spread = evidence.window_height_spread
+    if spread is not None and spread > config.max_window_height_spread:
+        return "window_heights", (
+            f"inconsistent window: its frames' camera heights spread {spread:.0%} "
+            f"(limit {config.max_window_height_spread:.0%})"
         )
     return None
 

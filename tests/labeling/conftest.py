@@ -65,7 +65,8 @@ def straight_drive(pinhole):
     """60 frames driving straight along +z at 1 unit/frame, camera 1.5 units above a flat road (y down).
 
     `ground_slope` bends the scene: the road drops by that much per unit ahead while the path
-    stays level, as in a model whose focal was self-calibrated wrong (issue 14)."""
+    stays level, as in a model whose focal was self-calibrated wrong. `yaw_deg` turns every
+    camera off the path (to the right), as no forward dashcam is."""
 
     def build(
         camera_height: float = 1.5,
@@ -73,6 +74,7 @@ def straight_drive(pinhole):
         seed: int = 0,
         frames: int = 60,
         ground_slope: float = 0.0,
+        yaw_deg: float = 0.0,
     ) -> SparseModel:
         rng = np.random.default_rng(seed)
         centers = np.stack([np.zeros(frames), np.zeros(frames), np.arange(frames, dtype=float)], axis=1)
@@ -86,6 +88,6 @@ def straight_drive(pinhole):
         ground[outliers, 1] = camera_height - rng.uniform(
             0.3, 3.0, outliers.sum()
         )  # obstacles above the road
-        return make_model(pinhole, centers, np.zeros(frames), ground)
+        return make_model(pinhole, centers, np.full(frames, np.radians(yaw_deg)), ground)
 
     return build

@@ -8,7 +8,7 @@ from ghost_tasks.camera_height import (
     ground_point_rows,
     height_spread,
 )
-from ghost_tasks.config import HeightConfig, QcConfig
+from ghost_tasks.config import HeightConfig
 from ghost_tasks.sfm import SparseModel
 
 
@@ -78,5 +78,5 @@ def test_a_bent_scene_spreads_the_frames_heights(straight_drive):
     frames = np.array(sorted(estimate.per_frame))
     centers = geometry.camera_centers(bent.rotations, bent.translations)
     expected = height_spread(1.5 + 0.05 * centers[frames, 2])
-    assert expected > QcConfig().max_height_spread
+    assert expected > 0.2
     assert estimate.spread == pytest.approx(expected, rel=0.05)

@@ -38,11 +38,22 @@ def test_video_is_sampled_at_10_fps(tmp_path):
 
 
 def test_resize_keeps_aspect_ratio(tmp_path):
+    video = write_video(tmp_path / "clip.mp4", frames=10, fps=10.0, size=(640, 360))
+    frames = list(read_frames(video, FramesConfig(size=(320, 240))))
+    assert frames[0].image.shape == (180, 320, 3)
+    assert fitted_size(1920, 1080, (1280, 720)) == (1280, 720)
+    assert fitted_size(1242, 375, (640, 360)) == (640, 193)
+    assert fitted_size(1242, 375, None) == (1242, 375)
+
+
+def test_the_size_box_enlarges_small_video_as_the_paper_does(tmp_path):
+    """The paper resizes every video to 720x1280, up too: SfM on the real 640x360 interstate clip
+    registered no frame at its own size and every one at 1280x720 (docs/labeling.md, "Frames")."""
     video = write_video(tmp_path / "clip.mp4", frames=10, fps=10.0, size=(320, 180))
     frames = list(read_frames(video, FramesConfig(size=(1280, 720))))
     assert frames[0].image.shape == (720, 1280, 3)
+    assert fitted_size(960, 540, (1280, 720)) == (1280, 720)
     assert fitted_size(1242, 375, (1280, 720)) == (1280, 386)
-    assert fitted_size(1242, 375, None) == (1242, 375)
 
 
 def test_image_folder_uses_source_fps(tmp_path):

@@ -1,4 +1,5 @@
-"""label_chunk's orchestration around SfM: a bent model is mapped again (issue 14)."""
+"""label_chunk's orchestration around SfM: a bent mapping is mapped again from the same features,
+and QC judges every frame by its own window."""
 
 from __future__ import annotations
 
@@ -9,9 +10,12 @@ import numpy as np
 import pytest
 
 from ghost_tasks import labeling
+from ghost_tasks.camera_height import HeightEstimate
 from ghost_tasks.config import LabelConfig
 from ghost_tasks.frames import Chunk
 from ghost_tasks.sfm import SfmResult
+
+from .conftest import make_model
 
 FRAMES = 60
 
@@ -30,57 +34,95 @@ def frame_paths(tmp_path):
 
 
 class StandInSfm:
-    """Replaces `reconstruct`: hands out the given models in turn and records each call's config."""
+    """Replaces `reconstruct`: hands out the given models in turn and records each call."""
 
     def __init__(self, *models):
         self.models, self.calls = list(models), []
 
-    def __call__(self, image_dir, names, work_dir, config, progress=None):
-        self.calls.append((config, work_dir))
-        return SfmResult((self.models.pop(0),), "PINHOLE", (), ("mapped",))
+    def __call__(self, image_dir, names, work_dir, config, progress=None, features=None):
+        self.calls.append((config, work_dir, features))
+        return SfmResult((self.models.pop(0),), "PINHOLE", (), ("mapped",), work_dir / "features.db")
 
 
 def label(frame_paths, tmp_path, config=LabelConfig()):
     return labeling.label_chunk(frame_paths, Chunk(0, 0, 0, FRAMES, FRAMES), 100, tmp_path / "work", config)
 
 
-def test_a_bent_model_is_mapped_again_from_the_other_initial_pair(
+def test_a_bent_mapping_is_mapped_again_from_its_own_features(
     frame_paths, tmp_path, straight_drive, monkeypatch
 ):
-    sfm = StandInSfm(straight_drive(frames=FRAMES, ground_slope=0.05), straight_drive(frames=FRAMES))
+    """Every camera 40 deg off its path: no frame is plausible, so the unit is mapped again."""
+    sfm = StandInSfm(straight_drive(frames=FRAMES, yaw_deg=40.0), straight_drive(frames=FRAMES))
     monkeypatch.setattr(labeling, "reconstruct", sfm)
     result = label(frame_paths, tmp_path)
-    (first, first_dir), (second, second_dir) = sfm.calls
+    (first, first_dir, first_features), (second, second_dir, second_features) = sfm.calls
+    assert first_features is None and second_features == first_dir / "features.db"  # no new extraction
     assert first.relaxed_init_first and not second.relaxed_init_first
-    assert first_dir != second_dir  # the second mapping does not overwrite the first's scratch
-    assert result.heights[0].spread == pytest.approx(0.0, abs=0.01)
+    assert second_dir != first_dir  # the second mapping does not overwrite the first's models
     assert {label.status for label in result.labels[:9]} == {"ok"}
-    assert "mapped again from the default initial pair" in result.sfm.notes[-1]
-    assert result.sfm.notes[-1].endswith(", kept")
-
-
-def test_the_first_model_stays_when_the_second_is_as_bent(frame_paths, tmp_path, straight_drive, monkeypatch):
-    bent = straight_drive(frames=FRAMES, ground_slope=0.05)
-    monkeypatch.setattr(
-        labeling, "reconstruct", StandInSfm(bent, straight_drive(frames=FRAMES, ground_slope=0.08))
+    assert result.sfm.notes[-1] == (
+        "mapped again (first mapping: 0 ok, 35 implausible; default initial pair: 35 ok, 0 implausible): "
+        "kept the default initial pair"
     )
+
+
+def test_the_mapping_with_most_ok_labels_is_kept(frame_paths, tmp_path, straight_drive, monkeypatch):
+    bent = straight_drive(frames=FRAMES, yaw_deg=40.0)
+    sfm = StandInSfm(bent, bent, bent, bent)
+    monkeypatch.setattr(labeling, "reconstruct", sfm)
     result = label(frame_paths, tmp_path)
-    assert result.sfm.notes[-1].endswith("first model kept")
+    assert [call[0].random_seed for call in sfm.calls] == [0, 0, 1, 2]  # the other pair, then two seeds
+    assert len(sfm.calls) == 1 + LabelConfig().sfm.remap_attempts
+    assert result.sfm.notes[-1].endswith("kept the first mapping")  # all as bad: the first stays
     assert {label.status for label in result.labels[:9]} == {"null"}
-    assert result.labels[0].reason.startswith("model inconsistent")
+    assert result.labels[0].reason.startswith("implausible path: it leaves 40 deg off the camera's axis")
 
 
-def test_a_consistent_model_is_mapped_once(frame_paths, tmp_path, straight_drive, monkeypatch):
+def test_a_plausible_mapping_is_mapped_once(frame_paths, tmp_path, straight_drive, monkeypatch):
     sfm = StandInSfm(straight_drive(frames=FRAMES))
     monkeypatch.setattr(labeling, "reconstruct", sfm)
     label(frame_paths, tmp_path)
     assert len(sfm.calls) == 1
 
 
-def test_remapping_can_be_turned_off(frame_paths, tmp_path, straight_drive, monkeypatch):
-    sfm = StandInSfm(straight_drive(frames=FRAMES, ground_slope=0.05))
+def test_mapping_again_can_be_turned_off(frame_paths, tmp_path, straight_drive, monkeypatch):
+    sfm = StandInSfm(straight_drive(frames=FRAMES, yaw_deg=40.0))
     monkeypatch.setattr(labeling, "reconstruct", sfm)
     config = LabelConfig()
-    result = label(frame_paths, tmp_path, replace(config, sfm=replace(config.sfm, remap_inconsistent=False)))
+    result = label(frame_paths, tmp_path, replace(config, sfm=replace(config.sfm, remap_attempts=0)))
     assert len(sfm.calls) == 1
     assert {label.status for label in result.labels[:9]} == {"null"}
+
+
+def bent_stretch(pinhole, frames: int = 200, bend=(100, 130), turn_deg: float = 30.0):
+    """A straight drive whose path bends by `turn_deg` over frames `bend` while every camera
+    keeps facing +z: a mapping bent in one stretch only."""
+    headings = np.zeros(frames)
+    start, stop = bend
+    headings[start:stop] = np.linspace(0.0, np.radians(turn_deg), stop - start)
+    headings[stop:] = np.radians(turn_deg)
+    steps = np.stack([np.sin(headings), np.zeros(frames), np.cos(headings)], axis=1)
+    centers = np.concatenate([[[0.0, 0.0, 0.0]], np.cumsum(steps, axis=0)[:-1]])
+    return make_model(pinhole, centers, np.zeros(frames), np.zeros((0, 3)))
+
+
+def test_a_bent_stretch_nulls_its_frames_and_keeps_the_rest(pinhole):
+    model = bent_stretch(pinhole)
+    heights = {0: HeightEstimate(1.5, {}, 0, 0.0, 1.0)}
+    labels = labeling.label_frames(range(0, 150), 250, np.arange(250), (model,), heights, LabelConfig())
+    statuses = [label.status for label in labels]
+    # Windows (frame .. frame + 50) that end before the bend are consistent and keep their labels;
+    # the first 10 frames of the bend turn it by 10 deg, within the sideslip allowed at each end.
+    assert set(statuses[:56]) == {"ok"}
+    # Windows holding the bend: the camera does not turn with its path, and the reason says so.
+    bent = labels[60:121]
+    assert {label.status for label in bent} == {"null"} and {label.window_rule for label in bent} == {
+        "heading"
+    }
+    assert bent[20].reason.startswith("inconsistent window: the camera does not turn with its path (2")
+    assert bent[20].reason.endswith("at frame 130)")  # the window frame where it has turned the most
+    # After the bend the straight path runs 30 deg off every camera's axis: no forward dashcam.
+    after = labels[126:150]
+    assert {label.window_rule for label in after} == {"off_axis"}
+    assert "leaves 30 deg off the camera's axis" in after[-1].reason
+    assert all(label.mask is None for label in bent + after)

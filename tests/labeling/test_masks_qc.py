@@ -3,9 +3,10 @@ import pytest
 
 from ghost_tasks.camera_height import HeightEstimate
 from ghost_tasks.config import LabelConfig, MaskConfig, QcConfig
-from ghost_tasks.labeling import _label_frame
+from ghost_tasks.labeling import label_frames
 from ghost_tasks.masks import future_track, render_trajectory_mask
-from ghost_tasks.qc import classify_before_mask, classify_mask
+from ghost_tasks.motion import FrameMotion
+from ghost_tasks.qc import FrameEvidence, classify_before_mask, classify_mask
 
 from .test_geometry import analytic_ribbon
 
@@ -73,7 +74,7 @@ def test_creeping_to_a_stop_is_stationary_not_null(straight_drive, pinhole):
     model = straight_drive(frames=60)
     slow = model.__class__(**{**model.__dict__, "translations": model.translations * 0.02})
     heights = {0: HeightEstimate(1.5, {}, 0, 0.0, 1.0)}
-    label = _label_frame(0, 100, np.arange(60), (slow,), heights, LabelConfig())
+    label = label_frames(range(1), 100, np.arange(60), (slow,), heights, LabelConfig())[0]
     assert label.status == "stationary" and label.reason == "path ends before the visible road"
 
 
@@ -85,29 +86,84 @@ def test_a_track_that_leaves_the_view_is_null(straight_drive):
     upward = model.__class__(
         **{**model.__dict__, "translations": model.translations[:, [0, 2, 1]] * np.array([1, -1, 1])}
     )
-    label = _label_frame(0, 100, keyframe_of, (upward,), heights, LabelConfig())
+    label = label_frames(range(1), 100, keyframe_of, (upward,), heights, LabelConfig())[0]
     assert label.status == "null"
     assert label.mask is None
-    ok = _label_frame(0, 100, keyframe_of, (model,), heights, LabelConfig())
+    ok = label_frames(range(1), 100, keyframe_of, (model,), heights, LabelConfig())[0]
     assert ok.status == "ok" and ok.mask is not None and ok.model_id == 0
 
 
-def test_a_model_whose_frames_disagree_on_the_height_labels_nothing(straight_drive):
-    """Fewer but right labels (issue 14): above the spread limit every frame is null, and says why."""
-    model = straight_drive(frames=60)
-    track = future_track(model, np.arange(120), 0, HORIZON)
-    limit = QcConfig().max_height_spread
-    inconsistent = classify_before_mask(0, 100, HORIZON, track, 1.5, QcConfig(), height_spread=limit * 1.5)
-    assert inconsistent.status == "null"
-    assert "heights spread 22%" in inconsistent.reason and "limit 15%" in inconsistent.reason
-    assert classify_before_mask(0, 100, HORIZON, track, 1.5, QcConfig(), height_spread=limit * 0.9) is None
+def window(off_axis=0.0, heading=-1.0, near=0.0, heights=None, radius=float("inf")) -> FrameEvidence:
+    return FrameEvidence(FrameMotion(off_axis, heading, 7, near, radius, 9), heights)
 
 
-def test_labels_use_the_spread_of_the_frames_own_model(straight_drive):
-    model = straight_drive(frames=60)
-    keyframe_of = np.arange(60)
-    consistent = {0: HeightEstimate(1.5, {0: 1.5, 1: 1.52, 2: 1.49, 3: 1.5}, 0, 0.0, 1.0)}
-    scattered = {0: HeightEstimate(1.5, {0: 1.5, 1: 0.8, 2: 2.6, 3: 1.1}, 0, 0.0, 1.0)}
-    assert _label_frame(0, 100, keyframe_of, (model,), consistent, LabelConfig()).status == "ok"
-    label = _label_frame(0, 100, keyframe_of, (model,), scattered, LabelConfig())
-    assert label.status == "null" and label.reason.startswith("model inconsistent") and label.mask is None
+@pytest.mark.parametrize(
+    ("evidence", "rule", "reason"),
+    [
+        (
+            window(off_axis=40.0),
+            "off_axis",
+            "implausible path: it leaves 40 deg off the camera's axis (a forward dashcam: at most 25)",
+        ),
+        (
+            window(near=1.6),
+            "near_end",
+            "implausible path: it starts 1.6 ribbon widths beside the camera (at most 1)",
+        ),
+        (
+            window(radius=1.5 * 1.5),
+            "turn_radius",
+            "implausible path: it turns tighter than a car can, a radius of 1.5 camera heights at frame 9 "
+            "(at least 2)",
+        ),
+        (
+            window(heading=12.0),
+            "heading",
+            "inconsistent window: the camera does not turn with its path "
+            "(12 deg beyond the sideslip at frame 7)",
+        ),
+        (
+            window(heights=0.6),
+            "window_heights",
+            "inconsistent window: its frames' camera heights spread 60% (limit 35%)",
+        ),
+    ],
+    ids=["off-axis", "near-end", "turn-radius", "heading", "heights"],
+)
+def test_a_window_no_forward_dashcam_drives_is_null_with_its_cause(straight_drive, evidence, rule, reason):
+    track = future_track(straight_drive(frames=60), np.arange(120), 0, HORIZON)
+    status = classify_before_mask(0, 100, HORIZON, track, 1.5, QcConfig(), evidence)
+    assert (status.status, status.rule, status.reason) == ("null", rule, reason)
+
+
+def test_a_plausible_window_or_an_unknown_one_is_drawn(straight_drive):
+    track = future_track(straight_drive(frames=60), np.arange(120), 0, HORIZON)
+    config = QcConfig()
+    edge = window(
+        config.max_off_axis_deg,
+        -0.01,
+        config.max_near_end_widths,
+        config.max_window_height_spread,
+        config.min_turn_radius * 1.5,
+    )
+    assert classify_before_mask(0, 100, HORIZON, track, 1.5, config, edge) is None
+    unknown = FrameEvidence(FrameMotion(float("nan"), float("nan"), None, None), None)
+    assert classify_before_mask(0, 100, HORIZON, track, 1.5, config, unknown) is None
+
+
+def test_labels_judge_the_heights_of_their_own_window(straight_drive):
+    """Frames 0-50 are the window of frame 0; scattered heights elsewhere do not null it."""
+    model = straight_drive(frames=120)
+    keyframe_of = np.arange(120)
+    steady = {frame: 1.5 for frame in range(51)}
+    scattered_later = {0: HeightEstimate(1.5, steady | {60: 0.5, 61: 3.0, 62: 0.4, 63: 2.9}, 0, 0.0, 1.0)}
+    assert _label_frame_(0, keyframe_of, model, scattered_later).status == "ok"
+    scattered_here = {0: HeightEstimate(1.5, {0: 1.5, 10: 0.5, 20: 3.0, 30: 0.6, 40: 2.8}, 0, 0.0, 1.0)}
+    label = _label_frame_(0, keyframe_of, model, scattered_here)
+    assert label.status == "null" and label.window_rule == "window_heights" and label.mask is None
+
+
+def _label_frame_(frame_index, keyframe_of, model, heights):
+    return label_frames(
+        range(frame_index, frame_index + 1), 200, keyframe_of, (model,), heights, LabelConfig()
+    )[0]

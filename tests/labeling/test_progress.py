@@ -16,7 +16,7 @@ from ghost_tasks.sfm import SfmFailure
 
 
 def test_a_chunk_reports_its_stages_with_its_work_unit(monkeypatch):
-    def fake_reconstruct(image_dir, names, work_dir, config, progress):
+    def fake_reconstruct(image_dir, names, work_dir, config, progress, features=None):
         progress(ProgressEvent(Stage.EXTRACT, 0, len(names)))
         progress(ProgressEvent(Stage.EXTRACT, len(names), len(names)))
         raise SfmFailure("no model (test)")
