@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "train",
         help="train the path-proposal model on a store's labels",
-        description="Train UNet-ResNet34 or SegFormer on the asymmetric loss. Pre-train: defaults. "
+        description="Train a path-proposal network (--arch) on the asymmetric loss. Pre-train: defaults. "
         "Finetune: --init CKPT --lr 1e-5 --epochs 10. From scratch: no --init.",
     )
     p.add_argument(
@@ -54,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--encoder-weights",
         default=None,
         metavar="FILE",
-        help="ImageNet encoder weights file (default: HF / torch hub cache)",
+        help="ImageNet encoder weights file (default: the arch's weights package, else HF / torch hub cache)",
     )
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR/last.pt")
     p.add_argument("--batch-size", type=int, default=defaults.batch_size, help="(default %(default)s)")

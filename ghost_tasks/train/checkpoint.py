@@ -8,8 +8,9 @@ from pathlib import Path
 from typing import Any
 
 from ghost_tasks.errors import InputError
+from ghost_tasks.train.model import IMAGENET, Normalization
 
-FORMAT = 1  # bump when the layout below changes
+FORMAT = 1  # bump when the layout below changes; new optional keys (normalization) do not
 
 
 def save_checkpoint(path: Path, **content: Any) -> None:
@@ -34,7 +35,7 @@ def copy_checkpoint(source: Path, target: Path) -> None:
 
 
 def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """A ghost checkpoint's dict (model, optimizer, epoch, best_val_loss, config).
+    """A ghost checkpoint's dict (model, optimizer, epoch, best_val_loss, config, normalization).
 
     Bad files are InputErrors."""
     import torch
@@ -51,3 +52,18 @@ def load_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     if state.get("format") != FORMAT:
         raise InputError(f"checkpoint {path} has format {state.get('format')}, this ghost reads {FORMAT}")
     return state
+
+
+def checkpoint_normalization(state: dict[str, Any]) -> Normalization:
+    """The input normalisation the checkpoint's network was trained with; checkpoints from before
+    it was recorded all trained with ImageNet's."""
+    recorded = state.get("normalization")
+    if recorded is None:
+        return IMAGENET
+    try:
+        norm = Normalization.from_dict(recorded)
+        if len(norm.mean) == len(norm.std) == 3:
+            return norm
+    except (KeyError, TypeError, ValueError):
+        pass
+    raise InputError(f"checkpoint normalization {recorded!r} is not an RGB mean/std pair")

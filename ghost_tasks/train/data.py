@@ -2,7 +2,8 @@
 
 The loader does only what must happen per sample on the CPU (PNG decode in the store's
 Dataset, one resize) and hands uint8 tensors over, a quarter of the bytes of float32 through
-pinned memory; photometric jitter and ImageNet normalisation run on the batch on the device.
+pinned memory; photometric jitter and the encoder's normalisation (ImageNet's, or what its
+weights expect: `Architecture.normalization`) run on the batch on the device.
 """
 
 from __future__ import annotations
@@ -13,15 +14,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
-from ghost_tasks.train.model import ARCHITECTURES
+from ghost_tasks.train.model import ARCHITECTURES, IMAGENET, Normalization
 
 if TYPE_CHECKING:
     import torch
 
 logger = logging.getLogger(__name__)
 
-IMAGENET_MEAN = (0.485, 0.456, 0.406)  # paper, Pre-training: "standard ImageNet normalization"
-IMAGENET_STD = (0.229, 0.224, 0.225)
 # paper, Pre-training: both sides divisible by 32 (five encoder stride-2 stages); a size every
 # registered network takes
 SIZE_MULTIPLE = max(arch.size_multiple for arch in ARCHITECTURES.values())
@@ -63,12 +62,16 @@ def video_bucket(video_id: str) -> float:
 def split_by_video(video_ids: list[str] | tuple[str, ...], val_fraction: float) -> VideoSplit:
     """Hold out whole videos (never frames of one video on both sides) by hash of their id.
 
-    At least one video is held out when there are two or more; with a single video there is
-    nothing to hold out, so validation reuses the training set and says so.
+    At least one video is held out when there are two or more; with a single video, or with
+    `val_fraction` 0 (every video trains: a benchmark that scores the last checkpoint on its own
+    held-out truth), validation reuses the training set and says so.
     """
     videos = sorted(set(video_ids), key=lambda v: (video_bucket(v), v))
     if not videos:
         raise InputError("the store holds no labeled frames with status 'ok' for this version")
+    if val_fraction <= 0:
+        logger.warning("val_fraction 0: every video trains; validating on the training frames (optimistic)")
+        return VideoSplit(train=tuple(sorted(videos)), val=tuple(sorted(videos)), val_is_train=True)
     if len(videos) == 1:
         logger.warning(
             "only one video (%s): validating on the training frames; val metrics are optimistic", videos[0]
@@ -120,16 +123,21 @@ def resize(array: Any, size: tuple[int, int]) -> Any:
 
 
 def to_model_input(
-    images: torch.Tensor, device: torch.device, photometric: float = 0.0, channels_last: bool = False
+    images: torch.Tensor,
+    device: torch.device,
+    photometric: float = 0.0,
+    channels_last: bool = False,
+    normalization: Normalization = IMAGENET,
 ) -> torch.Tensor:
-    """uint8 (N, 3, H, W) -> ImageNet-normalised float32 on `device`, optionally jittered."""
+    """uint8 (N, 3, H, W) -> float32 on `device` normalised as the encoder's weights expect
+    (`normalization`, ImageNet's by default), optionally jittered."""
     import torch
 
     x = images.to(device, non_blocking=True).float().div_(255)
     if photometric > 0:
         x = photometric_jitter(x, photometric)
-    mean = torch.tensor(IMAGENET_MEAN, device=device).view(1, 3, 1, 1)
-    std = torch.tensor(IMAGENET_STD, device=device).view(1, 3, 1, 1)
+    mean = torch.tensor(normalization.mean, device=device).view(1, 3, 1, 1)
+    std = torch.tensor(normalization.std, device=device).view(1, 3, 1, 1)
     x = (x - mean) / std
     return x.contiguous(memory_format=torch.channels_last) if channels_last else x
 

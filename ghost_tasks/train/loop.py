@@ -18,11 +18,16 @@ from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
 from ghost_tasks.qc import STATUSES
-from ghost_tasks.train.checkpoint import copy_checkpoint, load_checkpoint, save_checkpoint
+from ghost_tasks.train.checkpoint import (
+    checkpoint_normalization,
+    copy_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
 from ghost_tasks.train.config import TrainConfig, TrainResult
 from ghost_tasks.train.data import check_size, open_training_data, to_model_input, to_target
 from ghost_tasks.train.loss import LossConfig, asymmetric_loss, soft_iou
-from ghost_tasks.train.model import build_model, encoder_name
+from ghost_tasks.train.model import IMAGENET, Normalization, build_model, encoder_name, normalization
 
 if TYPE_CHECKING:
     import torch
@@ -157,8 +162,9 @@ def _run_epoch(run: _Run, epoch: int, progress: bool) -> None:
     config = run.config
     torch.manual_seed(config.seed * 100_003 + epoch)  # jitter: reproducible, and new each epoch
     run.shuffle.manual_seed(config.seed * 100_003 + epoch)
+    norm = normalization(config.model)
     stats = _train_epoch(run.model, run.optimizer, run.train_loader, run.device, config, epoch, progress)
-    val_loss, val_iou = evaluate(run.model, run.val_loader, run.device, config.loss, config.max_steps)
+    val_loss, val_iou = evaluate(run.model, run.val_loader, run.device, config.loss, config.max_steps, norm)
     run.last_record = {
         "epoch": epoch,
         **stats,
@@ -185,6 +191,7 @@ def _run_epoch(run: _Run, epoch: int, progress: bool) -> None:
         "best_val_loss": run.best_val,
         "label_version": run.data.label_version,
         "config": config.to_dict(),
+        "normalization": norm.to_dict(),  # what predict feeds the network: the same as training
     }
     # Metrics first: a crash before the checkpoint redoes the epoch, and resume drops its line.
     with open(run.metrics_path, "a", encoding="utf-8") as f:
@@ -270,9 +277,10 @@ def train_step(
     device: torch.device,
     loss_config: LossConfig,
     photometric: float,
+    normalization: Normalization = IMAGENET,
 ) -> torch.Tensor:
     """One Adam step on a uint8 batch; returns the (detached, on-device) loss without syncing."""
-    x = to_model_input(images, device, photometric, channels_last=device.type == "cuda")
+    x = to_model_input(images, device, photometric, device.type == "cuda", normalization)
     y = to_target(masks, device)
     with autocast(device):
         logits = model(x)
@@ -289,6 +297,7 @@ def evaluate(
     device: torch.device,
     loss_config: LossConfig,
     max_steps: int | None = None,
+    normalization: Normalization = IMAGENET,
 ) -> tuple[float, float]:
     """Mean loss and mean per-image Soft IoU of sigmoid(logits) against the auto-labels."""
     import torch
@@ -301,7 +310,7 @@ def evaluate(
         for step, (images, masks) in enumerate(loader):
             if max_steps is not None and step >= max_steps:
                 break
-            x = to_model_input(images, device, channels_last=device.type == "cuda")
+            x = to_model_input(images, device, 0.0, device.type == "cuda", normalization)
             y = to_target(masks, device)
             with autocast(device):
                 logits = model(x)
@@ -330,6 +339,7 @@ def _train_epoch(
         dynamic_ncols=True,
     )
     loss_sum = torch.zeros((), device=device)
+    norm = normalization(config.model)
     images_seen, data_wait = 0, 0.0
     start = time.perf_counter()
     batches = iter(loader)
@@ -337,7 +347,7 @@ def _train_epoch(
         fetch = time.perf_counter()
         images, masks = next(batches)
         data_wait += time.perf_counter() - fetch
-        loss = train_step(model, optimizer, images, masks, device, config.loss, config.photometric)
+        loss = train_step(model, optimizer, images, masks, device, config.loss, config.photometric, norm)
         loss_sum += loss * len(images)
         images_seen += len(images)
         bar.update()
@@ -403,6 +413,12 @@ def _check_same_model(state: dict[str, Any], config: TrainConfig, path: Any) -> 
         raise InputError(
             f"checkpoint {path} is a {saved.model.arch} ({encoder_name(saved.model)}), not "
             f"{config.model.arch}"
+        )
+    trained_with, expected = checkpoint_normalization(state), normalization(config.model)
+    if trained_with != expected:
+        raise InputError(
+            f"checkpoint {path} trained on input normalised with mean {trained_with.mean}, std"
+            f" {trained_with.std}; {config.model.arch} now takes mean {expected.mean}, std {expected.std}"
         )
     if config.resume and tuple(saved.size) != tuple(config.size):
         raise InputError(

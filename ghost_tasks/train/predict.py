@@ -17,10 +17,10 @@ from ghost_tasks.errors import InputError
 from ghost_tasks.frames import IMAGE_SUFFIXES as FRAME_SUFFIXES
 from ghost_tasks.frames import VIDEO_SUFFIXES
 from ghost_tasks.overlays import overlay_red
-from ghost_tasks.train.checkpoint import load_checkpoint
+from ghost_tasks.train.checkpoint import checkpoint_normalization, load_checkpoint
 from ghost_tasks.train.config import TrainConfig
 from ghost_tasks.train.data import resize, to_model_input
-from ghost_tasks.train.model import build_model
+from ghost_tasks.train.model import Normalization, build_model
 
 if TYPE_CHECKING:
     import numpy as np
@@ -34,8 +34,9 @@ IMAGE_SUFFIXES = (*FRAME_SUFFIXES, ".webp")
 
 def load_model(
     checkpoint_path: str | Path, device: str = "auto"
-) -> tuple[torch.nn.Module, tuple[int, int], torch.device]:
-    """The trained network in eval mode on `device`, and the (width, height) it was trained at."""
+) -> tuple[torch.nn.Module, tuple[int, int], torch.device, Normalization]:
+    """The trained network in eval mode on `device`, the (width, height) it was trained at, and
+    the input normalisation it was trained with (recorded in the checkpoint; ImageNet's before)."""
     import torch
 
     from ghost_tasks.train.loop import resolve_device
@@ -52,7 +53,7 @@ def load_model(
         ) from error
     cuda = torch_device.type == "cuda"
     model.to(torch_device, memory_format=torch.channels_last if cuda else torch.contiguous_format).eval()
-    return model, tuple(config.size), torch_device
+    return model, tuple(config.size), torch_device, checkpoint_normalization(state)
 
 
 def predict_probabilities(
@@ -68,19 +69,21 @@ def predict_probabilities(
 
 
 def _probabilities(
-    loaded: tuple[Any, tuple[int, int], Any], images: Iterable[np.ndarray], batch_size: int = 8
+    loaded: tuple[Any, tuple[int, int], Any, Normalization], images: Iterable[np.ndarray], batch_size: int = 8
 ) -> Iterator[np.ndarray]:
     import numpy as np
     import torch
 
     from ghost_tasks.train.loop import autocast
 
-    model, size, torch_device = loaded
+    model, size, torch_device, normalization = loaded
     shapes: list[tuple[int, int]] = []
     tensors: list[torch.Tensor] = []
 
     def flush() -> Iterator[np.ndarray]:
-        x = to_model_input(torch.stack(tensors), torch_device, channels_last=torch_device.type == "cuda")
+        x = to_model_input(
+            torch.stack(tensors), torch_device, 0.0, torch_device.type == "cuda", normalization
+        )
         with torch.inference_mode(), autocast(torch_device):
             p = torch.sigmoid(model(x).float())[:, 0].cpu().numpy()
         for prob, (height, width) in zip(p, list(shapes)):

@@ -45,6 +45,13 @@ def test_split_is_by_video_deterministic_and_never_empty():
     assert split_by_video(["a", "a", "b"], 0.1) == two  # frames of a video count once
 
 
+def test_val_fraction_zero_trains_on_every_video(caplog):
+    with caplog.at_level(logging.WARNING):
+        split = split_by_video(["b", "a", "c"], 0.0)
+    assert split.train == split.val == ("a", "b", "c") and split.val_is_train
+    assert "every video trains" in caplog.text
+
+
 def test_single_video_validates_on_train_with_a_warning(caplog):
     with caplog.at_level(logging.WARNING):
         split = split_by_video(["only"] * 5, 0.1)
