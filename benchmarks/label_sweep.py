@@ -32,7 +32,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from common import KITTI_K
+from common import KITTI_K, MIDDLE, SWEEP
 from label_accuracy import (
     KITTI,
     KITTI_HEIGHT,
@@ -56,27 +56,6 @@ from ghost_tasks.sfm import SfmResult, SparseModel
 FORWARD = KITTI.parent / "kitti_forward_straight"
 FORWARD_K = (707.0912, 707.0912, 601.8873, 183.1104)  # calib.txt P0 (KITTI seqs 04-12)
 
-# The middle clip; every sweep clip changes one of these (the hard case three).
-MIDDLE = dict(fov_deg=90.0, camera_height=1.5, speed=8.0, distortion=0.0, turn="left", stop_frames=0)
-# Barrel is k < 0 (x_d = x (1 + k r^2) pulls the corners in). At FOV 90 on 16:9 the corner sits
-# at r = 1.15; SIMPLE_RADIAL folds at r = 1 / sqrt(-3k), so k = -0.1 (13 % at the corner, the
-# distortion folding just past it) is the strongest barrel this model can render without
-# blank corners; issue 14 asks for "pinhole to strong barrel", the middle clip is the pinhole.
-BARREL_K = -0.1
-SWEEP = {
-    "middle": {},
-    "fov45": dict(fov_deg=45.0),
-    "fov60": dict(fov_deg=60.0),
-    "fov120": dict(fov_deg=120.0),
-    "height0.8": dict(camera_height=0.8),
-    "height2.5": dict(camera_height=2.5),
-    "speed2": dict(speed=2.0),
-    "speed20": dict(speed=20.0),
-    "barrel": dict(distortion=BARREL_K),
-    "s_bend_stop": dict(turn="s", stop_frames=25),
-    # Issue 14's held-out clip: 150 frames (its "100/100 frames with a future").
-    "hard": dict(fov_deg=53.0, camera_height=1.0, speed=6.0, frames=150),
-}
 REAL = ("kitti03_tuning", "forward_straight_heldout")
 
 
@@ -119,7 +98,7 @@ def camera_and_pose_errors(result: ChunkLabels, case: CaseWithTruth) -> dict:
         "focal_px": focal,
         "true_focal_px": true_focal,
         "focal_relative_error": focal / true_focal - 1.0,
-        "height_spread": result.heights[model.model_id].spread,  # what QC's max_height_spread reads
+        "height_spread": result.heights[model.model_id].spread,  # the model's, beside the windows QC reads
         "camera_params": list(model.camera.params),
         "ate_mean_m": float(errors.mean()),
         "ate_max_m": float(errors.max()),

@@ -1,0 +1,249 @@
+"""The same footage labeled again and again: are the labels the same, and how right are they?
+
+Every clip is labeled `--runs` times (default 5) with the CLI's defaults (`ghost label`'s
+path: ingest, work units side by side, commit), each run into a fresh store. Per clip: yield and
+mean / p10 IoU (min, median, max over the runs; IoU also with every unlabeled frame that has a
+future counted as 0), how many runs differ from the first, and which stage's outputs differed
+(frames, SfM models, camera heights, labels). Dashcam clips have no poses: their ok masks are
+scored against the ego lane drawn on them (tests/data/lanes) and against each other.
+
+Which clips were tuned on (docs/labeling.md, "What is tuned and what is held out"): the sweep,
+KITTI-03 0-299 and the Udacity clip; never tuned on: KITTI-03 300-800, the interstate clip and
+the held-out renders. Prints a table; writes benchmarks/results/label_stability.json.
+
+    .venv/bin/python benchmarks/label_stability.py                          # everything, 5 runs
+    .venv/bin/python benchmarks/label_stability.py --clips udacity,ho_narrow_low_slow --runs 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import logging
+import shutil
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+from common import (
+    HELDOUT_RENDERS,
+    INTERSTATE,
+    LANES,
+    MIDDLE,
+    RESULTS,
+    SWEEP,
+    UDACITY,
+    clip_truth,
+    kitti_folder,
+    kitti_truth,
+    store_lane_scores,
+    store_masks,
+    store_scores,
+    synthetic_clip,
+)
+
+from ghost_tasks import geometry
+
+SWEEP_FRAMES = 180  # the sweep's clip length (issue 14), every clip thinned
+TUNED = {f"sweep_{name}" for name in SWEEP} | {"kitti03_0_299", "udacity"}
+CLIPS = (
+    [f"sweep_{name}" for name in SWEEP]
+    + ["kitti03_0_299", "kitti03_300_800", "udacity", "interstate"]
+    + list(HELDOUT_RENDERS)
+)
+
+
+def clip_source(name: str, work: Path) -> tuple[str, dict]:
+    """(source to label, how to score it) for a clip name."""
+    if name.startswith("sweep_"):
+        settings = {**MIDDLE, "frames": SWEEP_FRAMES, **SWEEP[name.removeprefix("sweep_")]}
+        clip = synthetic_clip(work / "clip", cache=work / "clips", **settings)
+        return str(clip / "video.mp4"), {"truth": clip_truth(clip)}
+    if name in HELDOUT_RENDERS:
+        clip = synthetic_clip(work / "clip", cache=work / "clips", **dict(HELDOUT_RENDERS[name]))
+        return str(clip / "video.mp4"), {"truth": clip_truth(clip)}
+    if name.startswith("kitti03_"):
+        first, last = (int(part) for part in name.removeprefix("kitti03_").split("_"))
+        count = last - first + 1
+        folder = work / "kitti" / name
+        if not folder.is_dir():
+            kitti_folder(folder, count, first)
+        return str(folder), {"truth": kitti_truth(count, first=first)}
+    lanes = {
+        "udacity": (UDACITY, "udacity_solidWhiteRight.json"),
+        "interstate": (INTERSTATE, "dashcam_interstate_driving.json"),
+    }
+    video, fixture = lanes[name]
+    return str(video), {"lanes": LANES / fixture}
+
+
+def digest(*parts) -> str:
+    sha = hashlib.sha256()
+    for part in parts:
+        sha.update(part if isinstance(part, bytes) else repr(part).encode())
+    return sha.hexdigest()[:16]
+
+
+def stage_digests(store_uri: str) -> dict:
+    """One digest per stage's stored output: frames (decode, resize, JPEG), SfM models, heights,
+    labels (statuses and masks)."""
+    import storage
+
+    store = storage.open_store(store_uri)
+    (video_id,) = store.videos()
+    version = store.latest_version()
+    models = store.models(video_id, version)
+    rows = store.label_rows(video_id, version)
+    masks = [store.read_mask(video_id, version, frame) or b"" for frame in rows["frame_index"].to_pylist()]
+    return {
+        "frames": digest(*(data for _, data in store.iter_frames(video_id, 0, None))),
+        "models": digest(
+            *(
+                f"{name}/{file}".encode() + data
+                for name in sorted(models)
+                for file, data in sorted(models[name].items())
+            )
+        ),
+        "heights": digest(rows["camera_height"].to_pylist()),
+        "labels": digest(rows["status"].to_pylist(), *masks),
+    }
+
+
+def run_once(source: str, store_uri: str) -> float:
+    from ghost_tasks.pipeline import label_video
+    from ghost_tasks.settings import label_config
+
+    started = time.perf_counter()
+    label_video(source, store_uri, label_config({}))
+    return time.perf_counter() - started
+
+
+def spread(values: list[float]) -> dict:
+    values = [value for value in values if value is not None]
+    if not values:
+        return {"min": None, "median": None, "max": None}
+    return {"min": min(values), "median": statistics.median(values), "max": max(values)}
+
+
+def measure_clip(name: str, runs: int, work: Path) -> dict:
+    source, scoring = clip_source(name, work)
+    results, first_masks = [], None
+    for run in range(runs):
+        store = work / "stores" / name / f"run{run}"
+        shutil.rmtree(store, ignore_errors=True)
+        seconds = run_once(source, str(store))
+        row = {"seconds": seconds, "digests": stage_digests(str(store))}
+        if "truth" in scoring:
+            row |= store_scores(str(store), scoring["truth"])
+        else:
+            row |= store_lane_scores(str(store), scoring["lanes"])
+        masks = store_masks(str(store))
+        if first_masks is None:
+            first_masks = masks
+        common = sorted(set(masks) & set(first_masks))
+        row["iou_vs_first_run"] = (
+            float(np.mean([geometry.mask_iou(masks[f], first_masks[f]) for f in common])) if common else None
+        )
+        row["ok_frames_vs_first_run"] = (len(masks), len(first_masks), len(common))
+        results.append(row)
+        print(f"  {name} run {run + 1}/{runs}: {summary_line(row)}", flush=True)
+    first = results[0]["digests"]
+    differ = {stage: sum(row["digests"][stage] != first[stage] for row in results[1:]) for stage in first}
+    keys = (
+        "yield",
+        "mean_iou",
+        "p10_iou",
+        "mean_iou_unlabeled_0",
+        "p10_iou_unlabeled_0",
+        "in_lane",
+        "iou_vs_first_run",
+        "seconds",
+    )
+    return {
+        "clip": name,
+        "tuned_on": name in TUNED,
+        "runs": results,
+        "runs_differing_from_first": sum(row["digests"] != first for row in results[1:]),
+        "stages_differing": differ,
+        **{
+            key: spread([row.get(key) for row in results])
+            for key in keys
+            if any(key in row for row in results)
+        },
+    }
+
+
+def summary_line(row: dict) -> str:
+    if "mean_iou" in row:
+        return (
+            f"yield {row['yield']:.1%} IoU {row['mean_iou']:.3f} (p10 {row['p10_iou']:.3f}; unlabeled as 0: "
+            f"{row['mean_iou_unlabeled_0']:.3f}, p10 {row['p10_iou_unlabeled_0']:.3f}) {row['seconds']:.0f}s"
+        )
+    return (
+        f"yield {row['yield']:.1%} ok {row['ok']}, {row['in_lane']}/{row['scored']} drawn frames in lane "
+        f"(min inside {row['min_inside_share'] or 0:.2f}, "
+        f"max centre offset {row['max_centre_offset'] or 0:.2f}) "
+        f"{row['seconds']:.0f}s"
+    )
+
+
+def table(clips: list[dict]) -> str:
+    def text(spread_: dict | None, fmt: str = "{:.3f}") -> str:
+        if not spread_ or spread_["median"] is None:
+            return "-"
+        return f"{fmt.format(spread_['median'])} [{fmt.format(spread_['min'])}, {fmt.format(spread_['max'])}]"
+
+    lines = [
+        f"{'clip':22s} {'tuned':5s} {'yield median [min, max]':24s} {'mean IoU':22s} {'p10 IoU':22s} "
+        f"{'IoU, unlabeled 0':22s} {'vs run 1':8s} {'differ':6s} stages"
+    ]
+    for clip in clips:
+        iou = (
+            text(clip.get("mean_iou"))
+            if "mean_iou" in clip
+            else f"in lane {text(clip.get('in_lane'), '{:.0f}')}"
+        )
+        lines.append(
+            f"{clip['clip']:22s} {'yes' if clip['tuned_on'] else 'no':5s} "
+            f"{text(clip['yield'], '{:.1%}'):24s} "
+            f"{iou:22s} {text(clip.get('p10_iou')):22s} {text(clip.get('mean_iou_unlabeled_0')):22s} "
+            f"{text(clip.get('iou_vs_first_run'), '{:.2f}'):8s} {clip['runs_differing_from_first']:6d} "
+            + ",".join(f"{stage} {count}" for stage, count in clip["stages_differing"].items() if count)
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clips", default=",".join(CLIPS), help=f"comma-separated, of: {', '.join(CLIPS)}")
+    parser.add_argument("--runs", type=int, default=5)
+    parser.add_argument("--work", type=Path, default=Path("/tmp/ghost_stability"), help="clips and stores")
+    parser.add_argument("--json", type=Path, default=RESULTS / "label_stability.json")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    names = [name for name in args.clips.split(",") if name]
+    unknown = sorted(set(names) - set(CLIPS))
+    if unknown:
+        parser.error(f"unknown clips {', '.join(unknown)}; known: {', '.join(CLIPS)}")
+    # Clips measured before with the same number of runs are kept unless measured again.
+    kept = {}
+    if args.json.exists():
+        before = json.loads(args.json.read_text())
+        if before.get("runs") == args.runs:
+            kept = {clip["clip"]: clip for clip in before["clips"] if clip["clip"] not in names}
+    clips = list(kept.values())
+    for name in names:
+        print(f"{name}:", flush=True)
+        clips.append(measure_clip(name, args.runs, args.work))
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        partial = args.json.with_suffix(".json.partial")
+        partial.write_text(json.dumps({"runs": args.runs, "clips": clips}, indent=1, default=str) + "\n")
+        partial.replace(args.json)  # whole or not at all
+    print(table(clips))
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
