@@ -53,9 +53,10 @@ def test_transient_ingest_error_is_retried_and_input_error_is_not(monkeypatch):
             fast_ingest.submit("good.mp4", "memory://s", None),
             fast_ingest.submit("bad.mp4", "memory://s", None),
         )
-        return good.result().num_frames, bad.state.is_failed() or bad.wait() or True
+        bad.wait()
+        return good.result().num_frames, bad.state.is_failed()
 
-    assert ingest_both()[0] == 30
+    assert ingest_both() == (30, True)
     assert calls.count("good.mp4") == 2 and calls.count("bad.mp4") == 1
 
 

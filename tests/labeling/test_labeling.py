@@ -126,3 +126,13 @@ def test_a_bent_stretch_nulls_its_frames_and_keeps_the_rest(pinhole):
     assert {label.window_rule for label in after} == {"off_axis"}
     assert "leaves 30 deg off the camera's axis" in after[-1].reason
     assert all(label.mask is None for label in bent + after)
+
+
+def test_overlapping_models_give_a_frame_the_track_that_registers_most_of_its_horizon(straight_drive):
+    whole = replace(straight_drive(frames=FRAMES), model_id=1)  # registers frames 0-59
+    short = replace(straight_drive(frames=30), model_id=2)  # ends at frame 29
+    keyframe_of = np.arange(FRAMES)
+    for models in ((whole, short), (short, whole)):  # the order they come in must not matter
+        track, model = labeling._best_track(5, keyframe_of, models, horizon=50)
+        assert model.model_id == whole.model_id
+        assert track.registered_fraction == pytest.approx(51 / 51)
