@@ -7,6 +7,7 @@ measures the product path: ingest, work units, SfM, height, masks, QC and storag
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import resource
 import shutil
@@ -120,6 +121,14 @@ def synthetic_clip(out: Path, cache: Path | None = None, **settings) -> Path:
         write_synthetic_clip(partial, config, progress=False)
         partial.rename(kept)
     return kept
+
+
+def write_json(path: Path, data: dict, indent: int = 2) -> None:
+    """Write a results file whole or not at all (a benchmark killed mid-write keeps the last one)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(path.suffix + ".partial")
+    partial.write_text(json.dumps(data, indent=indent, default=str) + "\n")
+    partial.replace(path)
 
 
 def clip_truth(clip_dir: Path) -> dict[int, np.ndarray]:

@@ -42,6 +42,7 @@ from common import (
     store_masks,
     store_scores,
     synthetic_clip,
+    write_json,
 )
 
 from ghost_tasks import geometry
@@ -237,10 +238,7 @@ def main() -> None:
     for name in names:
         print(f"{name}:", flush=True)
         clips.append(measure_clip(name, args.runs, args.work))
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        partial = args.json.with_suffix(".json.partial")
-        partial.write_text(json.dumps({"runs": args.runs, "clips": clips}, indent=1, default=str) + "\n")
-        partial.replace(args.json)  # whole or not at all
+        write_json(args.json, {"runs": args.runs, "clips": clips}, indent=1)
     print(table(clips))
     print(f"wrote {args.json}")
 

@@ -95,6 +95,7 @@ from benchmarks.common import (  # noqa: E402
     kitti_images,
     kitti_truth,
     synthetic_clip,
+    write_json,
 )
 from ghost_tasks.config import LabelConfig  # noqa: E402
 from ghost_tasks.evaluate import MaskEvalConfig, evaluate_masks  # noqa: E402
@@ -759,10 +760,7 @@ def main() -> None:
 
 def write_results(path: Path, results: dict, started: float) -> None:
     results["total_seconds"] = time.perf_counter() - started
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_suffix(".json.partial")
-    partial.write_text(json.dumps(results, indent=2, default=str))
-    partial.replace(path)  # whole or not at all
+    write_json(path, results)
 
 
 if __name__ == "__main__":
