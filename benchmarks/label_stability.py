@@ -197,7 +197,7 @@ def table(clips: list[dict]) -> str:
         return f"{fmt.format(spread_['median'])} [{fmt.format(spread_['min'])}, {fmt.format(spread_['max'])}]"
 
     lines = [
-        f"{'clip':22s} {'tuned':5s} {'yield median [min, max]':24s} {'mean IoU':22s} {'p10 IoU':22s} "
+        f"{'clip':22s} {'tuned':5s} {'runs':4s} {'yield median [min, max]':24s} {'mean IoU':22s} {'p10 IoU':22s} "
         f"{'IoU, unlabeled 0':22s} {'vs run 1':8s} {'differ':6s} stages"
     ]
     for clip in clips:
@@ -207,7 +207,7 @@ def table(clips: list[dict]) -> str:
             else f"in lane {text(clip.get('in_lane'), '{:.0f}')}"
         )
         lines.append(
-            f"{clip['clip']:22s} {'yes' if clip['tuned_on'] else 'no':5s} "
+            f"{clip['clip']:22s} {'yes' if clip['tuned_on'] else 'no':5s} {len(clip['runs']):4d} "
             f"{text(clip['yield'], '{:.1%}'):24s} "
             f"{iou:22s} {text(clip.get('p10_iou')):22s} {text(clip.get('mean_iou_unlabeled_0')):22s} "
             f"{text(clip.get('iou_vs_first_run'), '{:.2f}'):8s} {clip['runs_differing_from_first']:6d} "
@@ -228,17 +228,14 @@ def main() -> None:
     unknown = sorted(set(names) - set(CLIPS))
     if unknown:
         parser.error(f"unknown clips {', '.join(unknown)}; known: {', '.join(CLIPS)}")
-    # Clips measured before with the same number of runs are kept unless measured again.
-    kept = {}
+    # Clips measured before are kept unless measured again; each says how many runs it had.
+    clips = []
     if args.json.exists():
-        before = json.loads(args.json.read_text())
-        if before.get("runs") == args.runs:
-            kept = {clip["clip"]: clip for clip in before["clips"] if clip["clip"] not in names}
-    clips = list(kept.values())
+        clips = [clip for clip in json.loads(args.json.read_text())["clips"] if clip["clip"] not in names]
     for name in names:
         print(f"{name}:", flush=True)
         clips.append(measure_clip(name, args.runs, args.work))
-        write_json(args.json, {"runs": args.runs, "clips": clips}, indent=1)
+        write_json(args.json, {"clips": clips}, indent=1)
     print(table(clips))
     print(f"wrote {args.json}")
 
