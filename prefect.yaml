@@ -5,6 +5,10 @@
 #   GHOST_TRAIN_POOL  pool for train/evaluate: ghost-process locally, ghost-gpu in compose
 # Credentials never go here: the server reads PREFECT_SERVER_API_AUTH_STRING, clients and
 # workers PREFECT_API_AUTH_STRING, S3 clients AWS_* from their own environment.
+# Settings are not re-typed here: a deployment labels (and trains) with the flows' defaults, the
+# ones `ghost label` and `ghost train` use, so both give the same label version. Set a key here
+# only to differ on purpose; tests/flows/test_deployments.py fails on a key the flow does not
+# take and on a value that merely repeats a default (it would stop following a changed one).
 name: ghost
 prefect-version: 3.9.1
 
@@ -35,8 +39,6 @@ deployments:
       store: "{{ $GHOST_STORE }}"
       inputs: []
       inbox: "{{ $GHOST_INBOX }}"
-      labeling: {size: "1280x720", fps: 10.0}
-      execution: {runner: threads, max_workers: 2}
 
   - name: relabel-nightly
     description: Label inbox videos the store lacks at the current label version; nightly.
@@ -51,9 +53,6 @@ deployments:
     parameters:
       inbox: "{{ $GHOST_INBOX }}"
       store: "{{ $GHOST_STORE }}"
-      all: false
-      labeling: {size: "1280x720", fps: 10.0}
-      execution: {runner: threads, max_workers: 2}
 
   - name: train
     description: Train the path-proposal model on the store's latest complete label version.
@@ -64,7 +63,6 @@ deployments:
       config:
         store: "{{ $GHOST_STORE }}"
         run_dir: ./data/runs/train
-        epochs: 25
 
   - name: evaluate
     description: Soft IoU on OpenLaneV2 subset B for a checkpoint.

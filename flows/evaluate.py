@@ -11,10 +11,13 @@ from prefect import flow, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
 
+from flows.settings import known_keys
 from flows.train import GPU_TAG
 from ghost_tasks.errors import GhostError
 from ghost_tasks.evaluate import EvalConfig, EvalResult, MaskEvalConfig, MaskEvalResult
 
+EvalParameters = known_keys(EvalConfig)
+MaskEvalParameters = known_keys(MaskEvalConfig)
 HEADLINE = ("soft_iou", "soft_iou_multilane", "frames", "frames_multilane", "skipped", "missing_predictions")
 
 
@@ -33,7 +36,7 @@ def evaluate_against_masks(config: MaskEvalConfig) -> MaskEvalResult:
 
 
 @flow(name="evaluate")
-def evaluate(config: EvalConfig | None = None, truth: MaskEvalConfig | None = None) -> dict:
+def evaluate(config: EvalParameters | None = None, truth: MaskEvalParameters | None = None) -> dict:
     """Score and publish the headline numbers; the full report stays in `report_dir` / `json_path`."""
     if (config is None) == (truth is None):
         raise GhostError(

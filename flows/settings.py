@@ -7,15 +7,56 @@ declaration `ghost label`'s flags come from too: same names, defaults, choices a
 
 from __future__ import annotations
 
-from typing import Literal
+import dataclasses
+import typing
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field, create_model
+from pydantic import BaseModel, BeforeValidator, Field, create_model, model_validator
 
 from ghost_tasks.config import LabelConfig
 from ghost_tasks.settings import LABEL_SETTINGS, UNIT_WORKERS, LabelSetting, label_config, unit_threads
 
 
-class _LabelSettingsBase(BaseModel):
+def check_keys(value: Any, cls: type) -> Any:
+    """A misspelt key in prefect.yaml or a UI run must be an error, not the default silently
+    (pydantic ignores unknown keys); nested configs are checked too. One line, naming the key and
+    the accepted ones."""
+    if not isinstance(value, dict):
+        return value
+    fields = (
+        {field.name: field.type for field in dataclasses.fields(cls)}
+        if dataclasses.is_dataclass(cls)
+        else {name: info.annotation for name, info in cls.model_fields.items()}
+    )
+    unknown = sorted(set(value) - set(fields))
+    if unknown:
+        raise ValueError(
+            f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} in "
+            f"{cls.__name__}; accepted: {', '.join(fields)}"
+        )
+    hints = typing.get_type_hints(cls) if dataclasses.is_dataclass(cls) else {}
+    for name, item in value.items():
+        nested = hints.get(name, fields[name])
+        if isinstance(nested, type) and (dataclasses.is_dataclass(nested) or issubclass(nested, BaseModel)):
+            check_keys(item, nested)
+    return value
+
+
+def known_keys(cls: type) -> Any:
+    """`cls` as a flow parameter type whose unknown keys are an error (see check_keys)."""
+    return Annotated[cls, BeforeValidator(lambda value: check_keys(value, cls))]
+
+
+class KnownKeys(BaseModel):
+    """Parameter models whose unknown keys are an error (see check_keys)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _known_keys(cls, value: Any) -> Any:
+        return check_keys(value, cls)
+
+
+class _LabelSettingsBase(KnownKeys):
     def to_config(self) -> LabelConfig:
         """The frozen config these settings ask for (one-line GhostError when they do not fit)."""
         return label_config(self.model_dump())
@@ -38,7 +79,7 @@ LabelSettings = create_model(
 )
 
 
-class Execution(BaseModel):
+class Execution(KnownKeys):
     """Where tasks run and how many at once; none of this changes the labels."""
 
     runner: Literal["threads", "dask", "ray"] = Field("threads", description="task runner")

@@ -13,10 +13,12 @@ from prefect import flow, task
 from prefect.artifacts import create_markdown_artifact, create_table_artifact
 from prefect.cache_policies import NO_CACHE
 
+from flows.settings import known_keys
 from ghost_tasks.train.config import TrainConfig, TrainResult
 from storage.names import resolve_store_uri
 
 GPU_TAG = "gpu"  # `prefect concurrency-limit create gpu 1` per GPU worker
+TrainParameters = known_keys(TrainConfig)
 
 
 @task(name="train-model", tags=[GPU_TAG], cache_policy=NO_CACHE)
@@ -27,7 +29,7 @@ def train_model(config: TrainConfig) -> TrainResult:
 
 
 @flow(name="train")
-def train(config: TrainConfig) -> dict:
+def train(config: TrainParameters) -> dict:
     """Train (or finetune with `init`, or continue with `resume`) and show where the checkpoints are."""
     result = train_model(dataclasses.replace(config, store=resolve_store_uri(config.store)))
     metrics = {key: value for key, value in result.metrics.items() if isinstance(value, int | float | str)}
