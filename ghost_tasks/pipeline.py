@@ -115,7 +115,7 @@ def ingest_video(
 ) -> IngestResult:
     """Decode, sample and resize a video (or image folder) into the store's frame shards."""
     from storage import open_store, video_id_from_digest
-    from storage.sources import content_digest, local_source
+    from storage.sources import absolute_source_uri, content_digest, local_source
 
     store = open_store(store_uri)
     with local_source(source_uri) as local_path:
@@ -155,7 +155,7 @@ def ingest_video(
                 f"{config.fps:g} fps)"
             )
         meta = {
-            "source_uri": str(source_uri),
+            "source_uri": absolute_source_uri(source_uri),
             "source_name": local_path.name,
             "content_sha256": content_sha256,
             "fps": config.fps,

@@ -26,6 +26,16 @@ def is_local(uri: str) -> bool:
     return protocol in ("file", "local")
 
 
+def absolute_source_uri(uri: str) -> str:
+    """The source as the store records it: a local path made absolute, a URI as given. A relabel
+    (`relabel --all`) reads it back from another working directory: a worker's, or a cron job's."""
+    uri = str(uri)
+    if not is_local(uri):
+        return uri
+    path = uri[len("file://") :] if uri.startswith("file://") else uri
+    return os.path.abspath(os.path.expanduser(path))
+
+
 @contextmanager
 def local_source(uri: str) -> Iterator[Path]:
     """A local path holding the source (file or folder) for the duration of the context."""

@@ -106,3 +106,28 @@ def test_relabel_all_with_an_unchanged_config_has_nothing_to_do(labeled_store, i
     )
     assert result["counts"]["labeled"] == 0
     assert result["counts"]["already labeled"] == len(open_store(labeled_store["store"]).videos())
+
+
+def test_relabel_all_after_a_setting_change_finds_videos_first_labeled_by_relative_path(
+    inbox, tmp_path, monkeypatch
+):
+    """The nightly job runs from another folder than the `ghost label ./x.mp4` that added the
+    video; it must still find the video from the source the store recorded."""
+    from flows.dataset import dataset
+    from flows.relabel import relabel
+
+    first_folder, nightly_folder = tmp_path / "user", tmp_path / "worker"
+    (first_folder / "clips").mkdir(parents=True)
+    (nightly_folder / "inbox").mkdir(parents=True)
+    shutil.copy(inbox / "a.mp4", first_folder / "clips" / "a.mp4")
+    store = str(tmp_path / "store")
+    monkeypatch.chdir(first_folder)
+    first = dataset(store=store, inputs=["./clips/a.mp4"], labeling=LABELING, execution=THREADS)
+    assert first["counts"]["labeled"] == 1
+
+    monkeypatch.chdir(nightly_folder)
+    changed = LABELING.model_copy(update={"camera_model": "SIMPLE_PINHOLE"})
+    result = relabel(inbox="inbox", store=store, all=True, labeling=changed, execution=THREADS)
+    assert result["counts"] == {"labeled": 1, "already labeled": 0, "failed": 0}, result["videos"]
+    assert result["label_version"] != first["label_version"]
+    assert open_store(store).label_versions() == sorted([first["label_version"], result["label_version"]])

@@ -1,4 +1,5 @@
 import uuid
+from pathlib import Path
 
 import fsspec
 import pytest
@@ -61,3 +62,13 @@ def test_inbox_on_s3(s3_env):
     assert list_inbox(f"s3://{BUCKET}/{prefix}/*.mp4") == [
         f"s3://{BUCKET}/{prefix}/{name}" for name in ("a.mp4", "b.mp4")
     ]
+
+
+def test_the_recorded_source_is_absolute_for_local_paths_and_as_given_for_uris(tmp_path, monkeypatch):
+    from storage.sources import absolute_source_uri
+
+    monkeypatch.chdir(tmp_path)
+    assert absolute_source_uri("clips/a.mp4") == str(tmp_path / "clips" / "a.mp4")
+    assert absolute_source_uri("file://clips/a.mp4") == str(tmp_path / "clips" / "a.mp4")
+    assert absolute_source_uri("~/a.mp4") == str(Path.home() / "a.mp4")
+    assert absolute_source_uri("s3://bucket/inbox/a.mp4") == "s3://bucket/inbox/a.mp4"
