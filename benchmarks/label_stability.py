@@ -197,8 +197,8 @@ def table(clips: list[dict]) -> str:
         return f"{fmt.format(spread_['median'])} [{fmt.format(spread_['min'])}, {fmt.format(spread_['max'])}]"
 
     lines = [
-        f"{'clip':22s} {'tuned':5s} {'runs':4s} {'yield median [min, max]':24s} {'mean IoU':22s} {'p10 IoU':22s} "
-        f"{'IoU, unlabeled 0':22s} {'vs run 1':8s} {'differ':6s} stages"
+        f"{'clip':22s} {'tuned':5s} {'runs':4s} {'yield median [min, max]':24s} {'mean IoU':22s} "
+        f"{'p10 IoU':22s} {'IoU, unlabeled 0':22s} {'vs run 1':8s} {'differ':6s} stages"
     ]
     for clip in clips:
         iou = (

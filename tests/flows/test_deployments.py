@@ -100,9 +100,11 @@ def test_no_deployment_sets_a_setting_that_has_a_default():
 def test_the_drift_check_sees_a_repeated_and_a_different_default():
     text = PREFECT_YAML.read_text()
     for epochs, relation in ((25, "repeats"), (20, "differs from")):
-        drifted = deployments(text.replace("run_dir: ./data/runs/train", f"run_dir: x\n        epochs: {epochs}"))
+        train_epochs = f"run_dir: ./data/runs/train\n        epochs: {epochs}"
+        drifted = deployments(text.replace("run_dir: ./data/runs/train", train_epochs))
         assert set_defaults(drifted["train"]) == [f"train: config.epochs {relation} the flow's default"]
-    drifted = deployments(text.replace('store: "{{ $GHOST_STORE }}"', 'store: s\n      labeling: {size: 1280x720}', 1))
+    dataset_size = 'store: "{{ $GHOST_STORE }}"\n      labeling: {size: 1280x720}'
+    drifted = deployments(text.replace('store: "{{ $GHOST_STORE }}"', dataset_size, 1))
     assert set_defaults(drifted["dataset"]) == ["dataset: labeling.size repeats the flow's default"]
 
 
