@@ -9,14 +9,25 @@ from __future__ import annotations
 
 import copy
 import importlib
+import os
 import re
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from contextlib import suppress
 from pathlib import Path
 
 import pytest
 import yaml
+from prefect.client.orchestration import get_client
+from prefect.deployments import run_deployment
 from prefect.exceptions import ParameterTypeError, SignatureMismatchError
+from prefect.settings import PREFECT_API_URL, temporary_settings
 
 from ghost_tasks.settings import label_config
+from tests.flows.conftest import LABELING
 
 PREFECT_YAML = Path(__file__).resolve().parents[2] / "prefect.yaml"
 TEMPLATE = re.compile(r"\{\{\s*\$(\w+)\s*\}\}")
@@ -141,3 +152,83 @@ def test_a_misspelt_parameter_is_an_error_naming_the_flows_parameters():
     given = filled(deployment["parameters"]) | {"labelling": {"fps": 5}}
     with pytest.raises(SignatureMismatchError, match="labelling"):
         deployed_flow(deployment).validate_parameters(given)
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture
+def served(tmp_path):
+    """`make serve` as a user starts it: its own server (SQLite under tmp), the process pool,
+    prefect.yaml's deployments and a process worker running flows from this checkout."""
+    port = free_port()
+    api_url = f"http://127.0.0.1:{port}/api"
+    places = {"store": f"file://{tmp_path / 'store'}", "inbox": tmp_path / "inbox"}
+    places["inbox"].mkdir()
+    env = os.environ | {
+        "GHOST_REPO": str(PREFECT_YAML.parent),
+        "GHOST_STORE": places["store"],
+        "GHOST_INBOX": str(places["inbox"]),
+        "GHOST_TRAIN_POOL": "ghost-process",
+        "PREFECT_WORKER_QUERY_SECONDS": "2",  # the worker polls every 2 s, not every 10
+    }
+    env.pop("PREFECT_API_URL", None)
+    serve = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "flows.serve",
+            "--port",
+            str(port),
+            "--home",
+            str(tmp_path / "prefect"),
+            "--deploy",
+        ],
+        cwd=PREFECT_YAML.parent,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        with temporary_settings(updates={PREFECT_API_URL: api_url}):
+            deadline = time.monotonic() + 240
+            names = set(deployments())
+            while True:
+                assert serve.poll() is None, serve.stdout.read()
+                with suppress(Exception), get_client(sync_client=True) as client:
+                    if {deployment.name for deployment in client.read_deployments()} >= names:
+                        break
+                assert time.monotonic() < deadline, "prefect.yaml's deployments were not registered"
+                time.sleep(2)
+            yield places
+    finally:
+        serve.terminate()
+        serve.wait(timeout=60)
+
+
+def test_served_deployments_label_a_clip_and_an_inbox_into_the_store(served, inbox):
+    """The dataset deployment on one clip, then the nightly relabel on the inbox: a worker runs
+    both from this checkout, and the results are read back from the store."""
+    from storage import open_store
+
+    shutil.copy(inbox / "b.mp4", served["inbox"] / "b.mp4")
+    small = {"labeling": LABELING.model_dump(exclude_defaults=True)}
+    runs = {}
+    for deployment, parameters in (
+        ("dataset/dataset", {"inputs": [str(inbox / "a.mp4")], "inbox": None} | small),
+        ("relabel/relabel-nightly", small),
+    ):
+        run = run_deployment(deployment, parameters=parameters, timeout=600)
+        assert run.state.is_completed(), f"{deployment}: {run.state}"
+        runs[deployment] = run
+    store = open_store(served["store"])
+    assert len(store.videos()) == 2
+    (version,) = store.label_versions()
+    assert version == LABELING.to_config().label_version
+    sources = sorted(store.video_meta(video)["source_uri"] for video in store.videos())
+    assert sources == sorted([str(inbox / "a.mp4"), str(served["inbox"] / "b.mp4")])
+    assert all(store.label_rows(video, version).num_rows for video in store.videos())
