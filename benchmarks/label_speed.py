@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 from common import RESULTS, Timer, clip_truth, kitti_folder, kitti_truth, store_scores, synthetic_clip
 
-from ghost_tasks.config import LabelConfig, SfmConfig
+from ghost_tasks.config import LabelConfig, SfmConfig, parse_size
 from ghost_tasks.pipeline import label_video
 
 
@@ -159,6 +159,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synth-frames", type=int, default=150)
     parser.add_argument(
+        "--synth-size", default=None, help="rendered clip WxH (default: ghost synth's; labeled at native)"
+    )
+    parser.add_argument(
         "--kitti-frames", type=int, default=0, help="also KITTI-03's first N frames (0: skip)"
     )
     parser.add_argument("--threads", type=int, default=2)
@@ -169,7 +172,9 @@ def main() -> None:
     results = {"settings": {key: str(value) for key, value in vars(args).items()}}
     with tempfile.TemporaryDirectory() as scratch:
         if args.synth_frames:
-            clip = synthetic_clip(Path(scratch) / "clip", frames=args.synth_frames)
+            size = parse_size(args.synth_size) if args.synth_size else None
+            shape = dict(zip(("width", "height"), size)) if size else {}
+            clip = synthetic_clip(Path(scratch) / "clip", frames=args.synth_frames, **shape)
             results["synthetic"] = measure(
                 "synthetic", str(clip / "video.mp4"), clip_truth(clip), args.threads, args.repeats
             )

@@ -56,14 +56,15 @@ CLIPS = (
 )
 
 
-def clip_source(name: str, work: Path) -> tuple[str, dict]:
-    """(source to label, how to score it) for a clip name."""
+def clip_source(name: str, work: Path, frames: int = 0) -> tuple[str, dict]:
+    """(source to label, how to score it) for a clip name; `frames` shortens a rendered clip."""
+    length = {"frames": frames} if frames else {}
     if name.startswith("sweep_"):
-        settings = {**MIDDLE, "frames": SWEEP_FRAMES, **SWEEP[name.removeprefix("sweep_")]}
+        settings = {**MIDDLE, "frames": SWEEP_FRAMES, **SWEEP[name.removeprefix("sweep_")], **length}
         clip = synthetic_clip(work / "clip", cache=work / "clips", **settings)
         return str(clip / "video.mp4"), {"truth": clip_truth(clip)}
     if name in HELDOUT_RENDERS:
-        clip = synthetic_clip(work / "clip", cache=work / "clips", **dict(HELDOUT_RENDERS[name]))
+        clip = synthetic_clip(work / "clip", cache=work / "clips", **(dict(HELDOUT_RENDERS[name]) | length))
         return str(clip / "video.mp4"), {"truth": clip_truth(clip)}
     if name.startswith("kitti03_"):
         first, last = (int(part) for part in name.removeprefix("kitti03_").split("_"))
@@ -128,8 +129,8 @@ def spread(values: list[float]) -> dict:
     return {"min": min(values), "median": statistics.median(values), "max": max(values)}
 
 
-def measure_clip(name: str, runs: int, work: Path) -> dict:
-    source, scoring = clip_source(name, work)
+def measure_clip(name: str, runs: int, work: Path, frames: int = 0) -> dict:
+    source, scoring = clip_source(name, work, frames)
     results, first_masks = [], None
     for run in range(runs):
         store = work / "stores" / name / f"run{run}"
@@ -221,6 +222,9 @@ def main() -> None:
     parser.add_argument("--clips", default=",".join(CLIPS), help=f"comma-separated, of: {', '.join(CLIPS)}")
     parser.add_argument("--runs", type=int, default=5)
     parser.add_argument("--work", type=Path, default=Path("/tmp/ghost_stability"), help="clips and stores")
+    parser.add_argument(
+        "--frames", type=int, default=0, help="render each synthetic clip this long (smoke runs; 0: its own)"
+    )
     parser.add_argument("--json", type=Path, default=RESULTS / "label_stability.json")
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -234,7 +238,7 @@ def main() -> None:
         clips = [clip for clip in json.loads(args.json.read_text())["clips"] if clip["clip"] not in names]
     for name in names:
         print(f"{name}:", flush=True)
-        clips.append(measure_clip(name, args.runs, args.work))
+        clips.append(measure_clip(name, args.runs, args.work, args.frames))
         write_json(args.json, {"clips": clips}, indent=1)
     print(table(clips))
     print(f"wrote {args.json}")

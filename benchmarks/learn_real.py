@@ -97,7 +97,7 @@ from benchmarks.common import (  # noqa: E402
     synthetic_clip,
     write_json,
 )
-from ghost_tasks.config import LabelConfig  # noqa: E402
+from ghost_tasks.config import LabelConfig, parse_size  # noqa: E402
 from ghost_tasks.evaluate import MaskEvalConfig, evaluate_masks  # noqa: E402
 from ghost_tasks.evaluate.baselines import store_baselines  # noqa: E402
 from ghost_tasks.evaluate.metrics import binary_from_mask, mean_or_none, soft_iou  # noqa: E402
@@ -202,12 +202,13 @@ def rendered(work: Path, name: str, frames: int, settings: dict) -> Path:
     return clip / "video.mp4"
 
 
-def label_store(store: str, inputs: list[tuple[str, Path]]) -> dict:
-    """Label every input into `store` (a re-run finds them labeled and reuses them)."""
+def label_store(store: str, inputs: list[tuple[str, Path]], size: tuple[int, int] | None = None) -> dict:
+    """Label every input into `store` at `size` (None: native; a re-run finds them labeled and
+    reuses them)."""
     from ghost_tasks.pipeline import label_video
 
     config = LabelConfig()
-    config = dataclasses.replace(config, frames=dataclasses.replace(config.frames, size=None))  # native size
+    config = dataclasses.replace(config, frames=dataclasses.replace(config.frames, size=size))
     labeled = {}
     for name, source in inputs:
         started = time.perf_counter()
@@ -631,6 +632,9 @@ def main() -> None:
         "--epochs", type=int, default=10, help="epochs of a 320x96 variant (640x192: 0.4 of it)"
     )
     parser.add_argument("--batch-size", type=int, default=8)
+    parser.add_argument(
+        "--label-size", default="native", help="WxH the clips are labeled at (smoke runs; default native)"
+    )
     parser.add_argument("--max-steps", type=int, default=None, help="cap batches per epoch (smoke runs)")
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 1, help="torch threads")
     parser.add_argument("--seeds", default="0,1", help="comma list: each variant once per seed")
@@ -657,7 +661,7 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     store = str((work / STORES["all"]).resolve())
     started = time.perf_counter()
-    labeled = label_store(store, label_inputs(args, work))
+    labeled = label_store(store, label_inputs(args, work), parse_size(args.label_size))
     label_seconds = time.perf_counter() - started
     names = {entry["video_id"]: name for name, entry in labeled.items()}
     foreign = sorted(set(open_store(store).videos()) - set(names))

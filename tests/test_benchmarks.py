@@ -1,0 +1,106 @@
+"""Every benchmark runs end to end on tiny inputs and writes the figures the docs quote.
+
+The docs' numbers come from benchmarks/*.py; a benchmark that no longer runs, or writes a
+results file without its figures, fails here rather than on the day someone measures. Inputs
+are a few frames (SfM on 25 frames, training 1 step at 64x32): seconds to a minute each.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def at(results, path: str):
+    """results["a"]["b"][0]... for "a.b.0" (keys hold no dots)."""
+    for key in path.split("."):
+        results = results[int(key)] if isinstance(results, list) else results[key]
+    return results
+
+
+def positive(value) -> bool:
+    return isinstance(value, int | float) and math.isfinite(value) and value > 0
+
+
+def fraction(value) -> bool:
+    return isinstance(value, int | float) and 0 <= value <= 1
+
+
+# (benchmark, its tiny arguments, {figure path: check}); {json} and {work} are filled per test.
+CASES = {
+    "store_read": (
+        ["--frames", "20", "--size", "160x96", "--chunk", "10", "--out", "{json}"],
+        {"results.0.samples_per_s": positive, "results.0.read_amplification": positive},
+    ),
+    "train_throughput": (
+        ["--frames", "8", "--steps", "1", "--warmup", "0", "--size", "64x32", "--frame-size", "96x48"]
+        + ["--batch-size", "2", "--out", "{json}"],
+        {"train_images_per_s": positive, "loader_images_per_s": positive},
+    ),
+    "label_speed": (
+        ["--synth-frames", "25", "--synth-size", "320x180", "--json", "{json}"],
+        {"synthetic.ratio": positive, "synthetic.bare_runs.0.seconds": positive},
+    ),
+    "label_scaling": (
+        ["--synth-frames", "25", "--kitti-units", "", "--workers", "1", "--json", "{json}"],
+        {
+            "synthetic.0.cpu_seconds_per_frame": positive,
+            "synthetic.0.peak_rss_bytes": positive,
+            "frame_bytes_720p.udacity_dashcam_jpeg": positive,
+        },
+    ),
+    "label_accuracy": (
+        ["--only", "kitti", "--kitti-frames", "25", "--modes", "uncalibrated", "--json", "{json}"],
+        {"kitti_03.uncalibrated.height_relative_error": lambda error: 0 <= error < 1},
+    ),
+    "label_sweep": (
+        ["--clips", "middle", "--real", "", "--frames", "25", "--diagnose", "0", "--json", "{json}"],
+        {"cases.middle.models.0": positive, "cases.middle.yield": fraction},
+    ),
+    "label_stability": (
+        ["--clips", "sweep_middle", "--runs", "2", "--frames", "25", "--work", "{work}", "--json", "{json}"],
+        {"clips.0.runs_differing_from_first": lambda differ: differ == 0, "clips.0.seconds.max": positive},
+    ),
+    "sfm_levers": (
+        ["--frames", "25", "--variants", "release", "--json", "{json}"],
+        {"map_release.map_s": positive, "bare_map.map_s": positive},
+    ),
+    "learn_real": (
+        ["--kitti-train", "60:120", "--kitti-test", "0:10", "--label-size", "621x188", "--skip-udacity"]
+        + ["--skip-synth", "--synth-frames", "20", "--variants", "effnet_lite0_imagenet", "--size", "64x32"]
+        + ["--epochs", "1", "--max-steps", "1", "--seeds", "0", "--threads", "1", "--work", "{work}"]
+        + ["--json", "{json}"],
+        {
+            "labeled.kitti_03_train.counts.ok": positive,
+            "runs.effnet_lite0_imagenet_no_synth/seed0.evaluation.soft_iou": fraction,
+        },
+    ),
+}
+
+
+def test_every_benchmark_has_a_smoke_case():
+    assert sorted(CASES) == sorted(path.stem for path in BENCHMARKS.glob("*.py") if path.stem != "common")
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_benchmark_runs_on_tiny_inputs_and_writes_its_figures(name, tmp_path):
+    arguments, figures = CASES[name]
+    results_path = tmp_path / f"{name}.json"
+    filled = [arg.format(json=results_path, work=tmp_path / "work") for arg in arguments]
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / f"{name}.py"), *filled],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    results = json.loads(results_path.read_text())
+    for path, check in figures.items():
+        assert check(at(results, path)), f"{name}: {path} = {at(results, path)!r}"
