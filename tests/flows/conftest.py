@@ -52,15 +52,6 @@ def dask_task_names(address: str) -> set[str]:
         return set(client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.task_prefixes)))
 
 
-def dask_busy_threads(address: str) -> int:
-    """Tasks the cluster's workers are still executing, cancelled ones included: a killed flow's
-    tasks run on until they end (Python threads cannot be stopped)."""
-    import distributed
-
-    with distributed.Client(address) as client:
-        return sum(client.run(lambda dask_worker: len(dask_worker.active_threads)).values())
-
-
 def chunk_runs(tag: str) -> list:
     return [run for run in task_runs(tag) if run.name.startswith("label ")]
 

@@ -1,11 +1,12 @@
 """A dataset flow killed mid-video (issue 11): the re-run labels only what was not finished.
 
 The flow runs in its own process on a real 2-worker Dask LocalCluster, labeling a clip split
-into three work units; it is SIGKILLed as soon as the first unit's label shard is staged in the
-store, and the units the workers had in hand run to their end. The re-run must reuse those
-shards (the store says they are done), label the rest, verify, hold every frame exactly once
-and equal a clean run's labels. COLMAP runs on one thread with fixed seeds, so a clean run is
-reproducible to the byte.
+into three work units; as soon as the first unit's label shard is staged in the store, the flow
+is SIGKILLed and the cluster shut down with it (the machine went away), so one or two units are
+staged and at least one never ran. The re-run must reuse every staged shard (the store says
+they are done), label the rest itself, verify, hold every frame exactly once and equal a clean
+run's labels. COLMAP runs on one thread with fixed seeds, so a clean run is reproducible to the
+byte.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from flows.dataset import dataset
 from flows.settings import Execution, LabelSettings
 from storage import open_store
 from storage.maintenance import verify
-from tests.flows.conftest import dask_busy_threads, render_clip
+from tests.flows.conftest import render_clip
 
 UNITS = LabelSettings(size="native", camera_model="SIMPLE_RADIAL", chunk_frames=50, threads=1)  # 3 units
 ROOT = Path(__file__).resolve().parents[2]
@@ -57,7 +58,21 @@ def clip(tmp_path_factory) -> Path:
     return render_clip(tmp_path_factory.mktemp("killed") / "clip", seed=4, turn="left", frames=130)
 
 
-def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
+@pytest.fixture
+def doomed_cluster():
+    """A local Dask cluster of its own (two worker processes, one thread each): the test shuts
+    it down mid-run."""
+    import distributed
+
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    )
+    yield cluster
+    cluster.close()
+
+
+def test_killed_flow_resumes_from_the_store(clip, doomed_cluster, tmp_path):
+    dask_address = doomed_cluster.scheduler_address
     store_root = tmp_path / "store"
     command = [
         sys.executable,
@@ -94,14 +109,10 @@ def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
     )
     os.killpg(flow_process.pid, signal.SIGKILL)  # the flow and everything it started
     flow_process.wait()
-    # The workers finish the units in hand (their shards land, staged); wait for that, so the
-    # re-run below is the only labeling and its outcome does not depend on a race with them.
-    deadline = time.monotonic() + 300
-    while dask_busy_threads(dask_address) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    assert dask_busy_threads(dask_address) == 0, "the killed flow's units still run after 300 s"
+    doomed_cluster.close()  # and the workers with the units in hand: nothing lands after this
     before = staged(store_root)
-    assert before and open_store(str(store_root)).latest_version() is None  # staged, never committed
+    assert 1 <= len(before) <= 2, sorted(before)  # two workers: the third unit never started
+    assert open_store(str(store_root)).latest_version() is None  # staged, never committed
 
     resumed = dataset(
         store=str(store_root), inputs=[str(clip)], labeling=UNITS, execution=Execution(max_workers=2)
@@ -112,7 +123,9 @@ def test_killed_flow_resumes_from_the_store(clip, dask_address, tmp_path):
     [video_id] = store.videos()
     manifest = store.labels_manifest(video_id, store.latest_version())
     referenced = {entry["path"] for entry in manifest["shards"]}
-    assert len(referenced) == 3 and referenced & before, "the staged unit was not reused"
+    assert len(referenced) == 3
+    assert before <= referenced, f"staged units labeled again: {sorted(before - referenced)}"
+    assert len(referenced - before) == 3 - len(before), "the resume did not label the rest itself"
     rows = label_rows(store.uri)
     assert [row[0] for row in rows] == list(range(130))  # every frame exactly once
 
