@@ -20,6 +20,7 @@ import pytest
 from prefect import tags
 from prefect.client.orchestration import get_client
 from prefect.client.schemas.filters import TaskRunFilter, TaskRunFilterTags
+from prefect.settings import PREFECT_API_URL
 from prefect.testing.utilities import prefect_test_harness
 
 from flows.settings import Execution, LabelSettings
@@ -91,6 +92,11 @@ def dask_address():
     import prefect_dask  # noqa: F401
 
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        env={"PREFECT_API_URL": PREFECT_API_URL.value()},  # else each worker starts its own server
     ) as cluster:
         yield cluster.scheduler_address

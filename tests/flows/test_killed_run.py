@@ -65,7 +65,12 @@ def doomed_cluster():
     import distributed
 
     cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        env={"PREFECT_API_URL": PREFECT_API_URL.value()},  # else each worker starts its own server
     )
     yield cluster
     cluster.close()
