@@ -6,9 +6,9 @@
 # Credentials never go here: the server reads PREFECT_SERVER_API_AUTH_STRING, clients and
 # workers PREFECT_API_AUTH_STRING, S3 clients AWS_* from their own environment.
 # Settings are not re-typed here: a deployment labels (and trains) with the flows' defaults, the
-# ones `ghost label` and `ghost train` use, so both give the same label version. Set a key here
-# only to differ on purpose; tests/flows/test_deployments.py fails on a key the flow does not
-# take and on a value that merely repeats a default (it would stop following a changed one).
+# ones `ghost label` and `ghost train` use, so both give the same label version. Only places are
+# set here (store, inbox, run and report folders); tests/flows/test_deployments.py fails on a key
+# the flow does not take and on any setting with a default, repeated or changed.
 name: ghost
 prefect-version: 3.9.1
 

@@ -23,20 +23,19 @@ def check_keys(value: Any, cls: type) -> Any:
     the accepted ones."""
     if not isinstance(value, dict):
         return value
-    fields = (
-        {field.name: field.type for field in dataclasses.fields(cls)}
-        if dataclasses.is_dataclass(cls)
-        else {name: info.annotation for name, info in cls.model_fields.items()}
-    )
+    if dataclasses.is_dataclass(cls):
+        hints = typing.get_type_hints(cls)  # resolved types, not the strings of `annotations`
+        fields = {field.name: hints[field.name] for field in dataclasses.fields(cls)}
+    else:
+        fields = {name: info.annotation for name, info in cls.model_fields.items()}
     unknown = sorted(set(value) - set(fields))
     if unknown:
         raise ValueError(
             f"unknown key{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))} in "
             f"{cls.__name__}; accepted: {', '.join(fields)}"
         )
-    hints = typing.get_type_hints(cls) if dataclasses.is_dataclass(cls) else {}
     for name, item in value.items():
-        nested = hints.get(name, fields[name])
+        nested = fields[name]
         if isinstance(nested, type) and (dataclasses.is_dataclass(nested) or issubclass(nested, BaseModel)):
             check_keys(item, nested)
     return value

@@ -29,11 +29,10 @@ def is_local(uri: str) -> bool:
 def absolute_source_uri(uri: str) -> str:
     """The source as the store records it: a local path made absolute, a URI as given. A relabel
     (`relabel --all`) reads it back from another working directory: a worker's, or a cron job's."""
+    from storage.names import resolve_store_uri  # the same rule as a store path's, less file://
+
     uri = str(uri)
-    if not is_local(uri):
-        return uri
-    path = uri[len("file://") :] if uri.startswith("file://") else uri
-    return os.path.abspath(os.path.expanduser(path))
+    return resolve_store_uri(uri).removeprefix("file://") if is_local(uri) else uri
 
 
 @contextmanager

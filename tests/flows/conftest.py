@@ -85,18 +85,23 @@ def labeled_store(inbox, tmp_path_factory) -> dict:
     return result
 
 
-@pytest.fixture(scope="session")
-def dask_address():
-    """A real local Dask cluster: two worker processes, one thread each."""
+def local_cluster():
+    """A real local Dask cluster on loopback: two worker processes, one thread each, reporting to
+    the test server (without PREFECT_API_URL each worker starts a Prefect server of its own)."""
     import distributed  # test dependencies ([test] extra): a missing one fails, never skips
     import prefect_dask  # noqa: F401
 
-    with distributed.LocalCluster(
+    return distributed.LocalCluster(
         n_workers=2,
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
         dashboard_address="127.0.0.1:0",
-        env={"PREFECT_API_URL": PREFECT_API_URL.value()},  # else each worker starts its own server
-    ) as cluster:
+        env={"PREFECT_API_URL": PREFECT_API_URL.value()},
+    )
+
+
+@pytest.fixture(scope="session")
+def dask_address():
+    with local_cluster() as cluster:
         yield cluster.scheduler_address

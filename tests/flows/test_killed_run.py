@@ -25,7 +25,7 @@ from flows.dataset import dataset
 from flows.settings import Execution, LabelSettings
 from storage import open_store
 from storage.maintenance import verify
-from tests.flows.conftest import render_clip
+from tests.flows.conftest import local_cluster, render_clip
 
 UNITS = LabelSettings(size="native", camera_model="SIMPLE_RADIAL", chunk_frames=50, threads=1)  # 3 units
 ROOT = Path(__file__).resolve().parents[2]
@@ -60,18 +60,8 @@ def clip(tmp_path_factory) -> Path:
 
 @pytest.fixture
 def doomed_cluster():
-    """A local Dask cluster of its own (two worker processes, one thread each): the test shuts
-    it down mid-run."""
-    import distributed
-
-    cluster = distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",
-        env={"PREFECT_API_URL": PREFECT_API_URL.value()},  # else each worker starts its own server
-    )
+    """A local Dask cluster of its own: the test shuts it down mid-run."""
+    cluster = local_cluster()
     yield cluster
     cluster.close()
 
