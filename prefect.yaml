@@ -31,7 +31,7 @@ definitions:
 
 deployments:
   - name: dataset
-    description: Label a list of videos and/or an inbox into the store (one task per SfM chunk).
+    description: Label a list of videos and/or an inbox into the store (one task per SfM work unit).
     entrypoint: flows/dataset.py:dataset
     tags: [ghost, labeling]
     work_pool: *process_pool

@@ -1,46 +1,64 @@
-"""Shared by the labeling benchmarks: clips with truth, KITTI-03 truth, and scores read from a store.
+"""The one module the benchmarks share: where the data lies, clips and KITTI-03 with their truth,
+labels scored against it (in memory or read from a store), and the results files.
 
-Scores are computed on what `ghost label` committed (the store's masks), so every benchmark
-measures the product path: ingest, work units, SfM, height, masks, QC and storage.
+Scores of `store_*` are computed on what `ghost label` committed (the store's masks), so a
+benchmark using them measures the product path: ingest, work units, SfM, height, masks, QC and
+storage; `label_folder` + `unit_scores` label one work unit in memory (the sweeps' diagnoses).
+
+Every benchmark imports it the same way, which works both as `python benchmarks/x.py` and as
+`import benchmarks.x`: the checkout first on sys.path, then `from benchmarks.common import ...`.
+Importing this module has no side effects: it leaves sys.path alone and imports only numpy and
+OpenCV up front (the pipeline's modules are imported by the functions that use them), so tests
+take the shared-data paths from here (`from benchmarks.common import SHARED`).
 """
 
 from __future__ import annotations
 
+import argparse
+import ast
+import dataclasses
 import hashlib
 import json
 import os
 import resource
 import shutil
 import sys
+import tempfile
 import threading
 import time
+from collections.abc import Callable, Iterator
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
+if TYPE_CHECKING:
+    from ghost_tasks.camera import Camera
+    from ghost_tasks.config import LabelConfig
+    from ghost_tasks.labeling import UnitLabels
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from ghost_tasks import geometry  # noqa: E402
-from ghost_tasks.camera import Camera  # noqa: E402
-
-SHARED = ROOT.parent / "shared" / "data"
+# The data the benchmarks and the real-footage tests read: $GHOST_SHARED_DATA, else ../shared/data
+# beside the checkout (where CI lays it).
+SHARED = Path(os.environ.get("GHOST_SHARED_DATA") or ROOT.parent / "shared" / "data").expanduser().absolute()
 KITTI = SHARED / "kitti_odometry_03"  # frames 0-299: the tuning stretch every default was chosen on
 KITTI_REST = SHARED / "kitti_odometry_03_300_800"  # frames 300-800: never tuned on
+KITTI_FORWARD = SHARED / "kitti_forward_straight"  # 51 frames of pure forward motion (never tuned on)
 UDACITY = SHARED / "udacity_dashcam" / "solidWhiteRight.mp4"  # real dashcam, lane truth (tuning)
 INTERSTATE = SHARED / "dashcam_interstate" / "driving.mp4"  # real dashcam, lane truth (never tuned on)
 LANES = ROOT / "tests" / "data" / "lanes"  # the ego-lane truth drawn on the two dashcam clips
 KITTI_HEIGHT = 1.65  # metres, KITTI's published camera mounting height
 KITTI_K = (721.5377, 721.5377, 609.5593, 172.854)  # K.txt, rectified pinhole
-RESULTS = ROOT / "benchmarks" / "results"
+RESULTS = ROOT / "benchmarks" / "results"  # <benchmark>.json: the figures docs/results.md shows
 
 # The middle clip; every sweep clip changes one of these (the hard case three).
 MIDDLE = dict(fov_deg=90.0, camera_height=1.5, speed=8.0, distortion=0.0, turn="left", stop_frames=0)
 # Barrel is k < 0 (x_d = x (1 + k r^2) pulls the corners in). At FOV 90 on 16:9 the corner sits
 # at r = 1.15; SIMPLE_RADIAL folds at r = 1 / sqrt(-3k), so k = -0.1 (13 % at the corner, the
 # distortion folding just past it) is the strongest barrel this model can render without
-# blank corners; issue 14 asks for "pinhole to strong barrel", the middle clip is the pinhole.
+# blank corners; the sweep spans pinhole (the middle clip) to this strong barrel.
 BARREL_K = -0.1
 SWEEP = {
     "middle": {},
@@ -53,7 +71,7 @@ SWEEP = {
     "speed20": dict(speed=20.0),
     "barrel": dict(distortion=BARREL_K),
     "s_bend_stop": dict(turn="s", stop_frames=25),
-    # Issue 14's held-out clip: 150 frames (its "100/100 frames with a future").
+    # The known hard case (narrow, low, slow): 150 frames, 100 of them with a future.
     "hard": dict(fov_deg=53.0, camera_height=1.0, speed=6.0, frames=150),
 }
 # Rendered with scene settings the sweep never used (other ground textures, roadside widths and
@@ -99,6 +117,55 @@ HELDOUT_RENDERS = {
 }
 
 
+# -- results files and the arguments every benchmark shares -----------------------------------------
+
+
+def command() -> str:
+    """This process's command line as a benchmark records it: `benchmarks/x.py --flag value`."""
+    return " ".join(sys.argv)
+
+
+def write_json(path: Path, data: dict, indent: int = 2) -> None:
+    """Write a results file whole or not at all (a benchmark killed mid-write keeps the last one).
+
+    The file records the command that made it and the UTC time it was written (`command`, `date`,
+    first; a value `data` already holds is kept), which docs/results.md shows beside its figures."""
+    data = {"command": command(), "date": datetime.now(UTC).isoformat(timespec="seconds")} | data
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_suffix(path.suffix + ".partial")
+    partial.write_text(json.dumps(data, indent=indent, default=str) + "\n")
+    partial.replace(path)
+
+
+def add_json_argument(parser: argparse.ArgumentParser, benchmark: str, *aliases: str) -> None:
+    """`--json PATH` (and `aliases`, older names of it): the results file, by default
+    benchmarks/results/<name>.json for the benchmark whose file is `benchmark` (its `__file__`)."""
+    default = RESULTS / f"{Path(benchmark).stem}.json"
+    parser.add_argument(
+        "--json", *aliases, dest="json", type=Path, default=default, help=f"results file (default {default})"
+    )
+
+
+def add_sfm_argument(parser: argparse.ArgumentParser) -> None:
+    """`--sfm FIELD=VALUE` (repeatable): one SfmConfig field per use, so a lever is measured, not edited."""
+    parser.add_argument(
+        "--sfm",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override one SfmConfig field (Python literal), e.g. relaxed_init_first=False",
+    )
+
+
+def sfm_overrides(args: argparse.Namespace) -> dict:
+    pairs = (item.partition("=") for item in args.sfm)
+    return {name: ast.literal_eval(value) for name, _, value in pairs}
+
+
+# -- clips, frames and truth ---------------------------------------------------------------------------
+
+
 def synthetic_clip(out: Path, cache: Path | None = None, **settings) -> Path:
     """A rendered clip folder (video.mp4, masks/<frame>.png truth); see `ghost synth`.
 
@@ -123,12 +190,52 @@ def synthetic_clip(out: Path, cache: Path | None = None, **settings) -> Path:
     return kept
 
 
-def write_json(path: Path, data: dict, indent: int = 2) -> None:
-    """Write a results file whole or not at all (a benchmark killed mid-write keeps the last one)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_suffix(path.suffix + ".partial")
-    partial.write_text(json.dumps(data, indent=indent, default=str) + "\n")
-    partial.replace(path)
+def frames_folder(
+    source: Path | str,
+    out: Path,
+    start: int = 0,
+    frames: int | None = None,
+    *,
+    keep: Callable[[int], bool] | None = None,
+    renumber: bool = False,
+    suffix: str = ".png",
+) -> list[Path]:
+    """A video file's frames (or an image folder's images, in name order) as image files in `out`.
+
+    Frames `start` .. `start + frames - 1` (all from `start` when `frames` is None) that
+    `keep(index)` accepts are written as <index:06d><suffix>, numbered by their index in the
+    source, or from 0 at `start` with `renumber`; ".png" is lossless, ".jpg" writes JPEG. The
+    frames are OpenCV's decoding of the video, so they carry the codec's artefacts. Returns the
+    paths written, in frame order."""
+    out.mkdir(parents=True, exist_ok=True)
+    stop = None if frames is None else start + frames
+    written = []
+    for index, image in enumerate(source_images(source)):
+        if stop is not None and index >= stop:
+            break
+        if index < start or (keep is not None and not keep(index)):
+            continue
+        path = out / f"{index - start if renumber else index:06d}{suffix}"
+        cv2.imwrite(str(path), image)
+        written.append(path)
+    return written
+
+
+def source_images(source: Path | str) -> Iterator[np.ndarray]:
+    """The BGR images of a video file, or of an image folder in name order."""
+    if Path(source).is_dir():
+        for path in sorted(Path(source).iterdir()):
+            yield cv2.imread(str(path))
+        return
+    capture = cv2.VideoCapture(str(source))
+    try:
+        while True:
+            ok, image = capture.read()
+            if not ok:
+                return
+            yield image
+    finally:
+        capture.release()
 
 
 def clip_truth(clip_dir: Path) -> dict[int, np.ndarray]:
@@ -165,6 +272,14 @@ def kitti_folder(out: Path, frames: int, first: int = 0) -> Path:
     return out
 
 
+def kitti_camera() -> Camera:
+    """KITTI-03's rectified pinhole camera (K.txt) at its frames' size."""
+    from ghost_tasks.camera import Camera
+
+    height, width = cv2.imread(str(kitti_images()[0])).shape[:2]
+    return Camera("PINHOLE", width, height, KITTI_K)
+
+
 def kitti_truth(frames: int, horizon: int = 50, first: int = 0) -> dict[int, np.ndarray]:
     """Truth masks of frames first .. first + frames - 1 (keyed from 0, as `ghost label` numbers
     them), from the GT poses and the 1.65 m height, through the labels' ribbon code."""
@@ -172,9 +287,117 @@ def kitti_truth(frames: int, horizon: int = 50, first: int = 0) -> dict[int, np.
 
     rotations, translations = kitti_all_poses()
     window = slice(first, first + frames)
-    first_image = cv2.imread(str(kitti_images()[0]))
-    camera = Camera("PINHOLE", first_image.shape[1], first_image.shape[0], KITTI_K)
-    return dict(truth_masks(rotations[window], translations[window], camera, KITTI_HEIGHT, horizon))
+    return dict(truth_masks(rotations[window], translations[window], kitti_camera(), KITTI_HEIGHT, horizon))
+
+
+# -- one work unit labeled in memory, scored against true poses (label_accuracy, label_sweep) ----------
+
+
+@dataclasses.dataclass(frozen=True)
+class CaseWithTruth:
+    """A clip as image files (what `ghost label` sees) with its true poses, camera and height."""
+
+    frames_dir: Path
+    frame_count: int
+    rotations: np.ndarray  # (N, 3, 3) true world -> camera
+    translations: np.ndarray  # (N, 3)
+    camera: Camera  # true intrinsics
+    camera_height: float  # true height, metres
+
+
+def synthetic_case(scratch: Path, **settings) -> CaseWithTruth:
+    """Render a clip (`synthetic_clip`'s settings) under `scratch` and decode its video to PNG frames.
+
+    Frames come from the mp4, not the renderer, so the labels see the codec's artefacts."""
+    from ghost_tasks.camera import Camera
+
+    clip_dir = synthetic_clip(scratch / "clip", **settings)
+    truth = json.loads((clip_dir / "truth.json").read_text())
+    rotations, translations = kitti_poses(clip_dir / "poses.txt")
+    camera = Camera(
+        truth["camera"]["model"], truth["width"], truth["height"], tuple(truth["camera"]["params"])
+    )
+    frames = frames_folder(clip_dir / "video.mp4", scratch / "frames")
+    return CaseWithTruth(
+        scratch / "frames", len(frames), rotations, translations, camera, float(truth["camera_height"])
+    )
+
+
+def label_folder(image_dir: Path, frame_count: int, config: LabelConfig) -> tuple[UnitLabels, float]:
+    """The first `frame_count` PNG frames of a folder labeled as one work unit, and its seconds."""
+    from ghost_tasks.frames import WorkUnit
+    from ghost_tasks.labeling import label_unit
+
+    paths = sorted(image_dir.glob("*.png"))[:frame_count]
+    unit = WorkUnit(0, 0, 0, len(paths), len(paths))
+    with tempfile.TemporaryDirectory() as work:
+        started = time.perf_counter()
+        result = label_unit(paths, unit, len(paths), Path(work), config)
+        return result, time.perf_counter() - started
+
+
+def unit_scores(
+    result: UnitLabels, rotations, translations, camera: Camera, camera_height: float, horizon: int
+) -> dict:
+    """A unit's labels against truth masks from the true poses, camera and height: IoU, yield,
+    the height after a similarity alignment of the largest model to the true trajectory."""
+    from ghost_tasks import geometry
+    from ghost_tasks.config import QcConfig
+    from ghost_tasks.synth import truth_masks
+
+    labels = result.labels
+    with_future = [label for label in labels if label.status != "no_future"]
+    truth = dict(truth_masks(rotations, translations, camera, camera_height, horizon))
+    # Frames whose true path is visible at all (a car stopping short of the visible road has none).
+    visible = [
+        label
+        for label in with_future
+        if label.frame_index in truth
+        and np.count_nonzero(truth[label.frame_index])
+        >= QcConfig().min_mask_fraction * truth[label.frame_index].size
+    ]
+    ious = [
+        geometry.mask_iou(label.mask, truth[label.frame_index])
+        for label in with_future
+        if label.status == "ok"
+    ]
+    ious = np.asarray(ious)
+    height_error = None
+    heights_m = []
+    for model in result.sfm.models:
+        estimate = result.heights[model.model_id].camera_height
+        if estimate is None or model.num_frames < 3:
+            continue
+        sfm_centers = geometry.camera_centers(model.rotations, model.translations)
+        true_centers = geometry.camera_centers(
+            rotations[model.frame_indices], translations[model.frame_indices]
+        )
+        scale, _, _ = geometry.umeyama_similarity(sfm_centers, true_centers)
+        heights_m.append(scale * estimate)
+    if heights_m:
+        height_error = float(abs(heights_m[0] - camera_height) / camera_height)
+    counts: dict[str, int] = {}
+    for label in labels:
+        counts[label.status] = counts.get(label.status, 0) + 1
+    return {
+        "mean_iou": float(ious.mean()) if ious.size else 0.0,
+        "p10_iou": float(np.percentile(ious, 10)) if ious.size else 0.0,
+        "yield": len(ious) / max(len(with_future), 1),
+        "yield_visible": sum(label.status == "ok" for label in visible) / max(len(visible), 1),
+        "frames_visible": len(visible),
+        "ok_frames": int(len(ious)),
+        "frames_with_future": len(with_future),
+        "height_m_after_scale_alignment": heights_m,
+        "height_relative_error": height_error,
+        "camera_model": result.sfm.camera_model,
+        "camera": dataclasses.asdict(result.sfm.models[0].camera) if result.sfm.models else None,
+        "models": [model.num_frames for model in result.sfm.models],
+        "counts": counts,
+        "notes": list(result.sfm.notes),
+    }
+
+
+# -- labels read from a store ---------------------------------------------------------------------------
 
 
 def store_scores(
@@ -186,8 +409,9 @@ def store_scores(
     """Mask IoU of the store's ok labels against truth; yield over frames with truth.
 
     With `unit_starts`, IoU is also split into frames within `boundary_frames` of a unit
-    boundary and the rest (issue 10: boundaries within 0.02 of the interior)."""
+    boundary and the rest (a boundary frame should score within 0.02 of the interior)."""
     import storage
+    from ghost_tasks import geometry
 
     store = storage.open_store(store_uri)
     labels = store.labels()
@@ -303,6 +527,9 @@ def store_bytes(store_uri: str) -> dict:
     frames = sum(entry.size for entry in files if entry.path.startswith("frames/"))
     labels = sum(entry.size for entry in files if entry.path.startswith(("labels/", "models/")))
     return {"frame_bytes": frames, "label_bytes": labels, "total_bytes": sum(entry.size for entry in files)}
+
+
+# -- what a run costs -----------------------------------------------------------------------------------
 
 
 def peak_rss_bytes() -> int:

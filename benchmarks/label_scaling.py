@@ -27,22 +27,26 @@ import sys
 import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
-from common import (
-    RESULTS,
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
+
+from benchmarks.common import (
+    UDACITY,
     FolderPeak,
     Timer,
+    add_json_argument,
     clip_truth,
     cpu_seconds,
+    frames_folder,
     kitti_folder,
     kitti_truth,
     peak_rss_bytes,
     store_bytes,
     store_scores,
     synthetic_clip,
+    write_json,
 )
-
 from ghost_tasks.settings import UNIT_WORKERS
 
 
@@ -60,7 +64,7 @@ def run_case(case: dict) -> dict:
         base.frames,
         size=None,
         image_format=case["image_format"],
-        chunk_frames=case["unit_frames"] or base.frames.chunk_frames,
+        unit_frames=case["unit_frames"] or base.frames.unit_frames,
     )
     config = dataclasses.replace(
         base,
@@ -98,14 +102,14 @@ def run_case(case: dict) -> dict:
             truth = shifted(clip_truth(Path(case["truth"])), case["start"], case["frames"])
         else:
             truth = kitti_truth(case["frames"])
-        scores = store_scores(store, truth, [chunk.own_start for chunk in ingest.chunks])
+        scores = store_scores(store, truth, [unit.own_start for unit in ingest.units])
         sizes = store_bytes(store)
     num = ingest.num_frames
     return {
         "kind": case["kind"],
         "frames": num,
-        "unit_frames": config.frames.chunk_frames,
-        "units": len(ingest.chunks),
+        "unit_frames": config.frames.unit_frames,
+        "units": len(ingest.units),
         "seconds": total.seconds,
         "seconds_per_frame": total.seconds / num,
         "workers": case["workers"],
@@ -118,13 +122,13 @@ def run_case(case: dict) -> dict:
         "camera_models": sorted({outcome.camera_model for outcome in outcomes}),
         "units_detail": [
             {
-                "unit": chunk.chunk_index,
-                "sfm_frames": chunk.stop - chunk.start,
+                "unit": unit.index,
+                "sfm_frames": unit.stop - unit.start,
                 "seconds": outcome.seconds,
                 "stage_seconds": outcome.stage_seconds,
                 "notes": list(outcome.notes),
             }
-            for chunk, outcome in zip(ingest.chunks, outcomes)
+            for unit, outcome in zip(ingest.units, outcomes)
         ],
         **scores,
     }
@@ -133,19 +137,6 @@ def run_case(case: dict) -> dict:
 def shifted(truth: dict[int, np.ndarray], start: int, frames: int) -> dict[int, np.ndarray]:
     """Truth of source frames start..start+frames-1, keyed by the case's own frame index."""
     return {index - start: mask for index, mask in truth.items() if start <= index < start + frames}
-
-
-def frame_folder(clip: Path, out: Path, start: int = 0, frames: int | None = None) -> Path:
-    """Frames `start`.. of a rendered clip as a lossless image folder (a video's own frames,
-    so cut pieces and the whole clip ingest the same pixels)."""
-    out.mkdir(parents=True)
-    capture, index = cv2.VideoCapture(str(clip / "video.mp4")), 0
-    while (frame := capture.read())[0]:
-        if index >= start and (frames is None or index < start + frames):
-            cv2.imwrite(str(out / f"{index - start:06d}.png"), frame[1])
-        index += 1
-    capture.release()
-    return out
 
 
 def combined(rows: list[dict]) -> dict:
@@ -192,8 +183,6 @@ def combined(rows: list[dict]) -> dict:
 def frame_bytes_720p(work: Path) -> dict:
     """Stored bytes per 1280x720 frame, JPEG vs PNG: the real Udacity dashcam clip (960x540,
     upscaled as `--size 1280x720` does) and a rendered synthetic clip."""
-    from common import UDACITY
-
     from ghost_tasks.config import FramesConfig
     from ghost_tasks.pipeline import ingest_video
     from storage import open_store
@@ -238,7 +227,9 @@ def synthetic_rows(
     for frames in lengths:
         pieces = []
         for start in range(0, longest - frames + 1, frames):
-            folder = frame_folder(clip, work / f"piece{frames}-{start}", start, frames)
+            # The video's own frames, lossless: cut pieces and the whole clip ingest the same pixels.
+            folder = work / f"piece{frames}-{start}"
+            frames_folder(clip / "video.mp4", folder, start, frames, renumber=True)
             case = common_case | {"source": str(folder), "truth": str(clip)}
             pieces.append(in_subprocess(case | {"frames": frames, "start": start}))
             shutil.rmtree(folder)
@@ -298,7 +289,7 @@ def main() -> None:
         default=UNIT_WORKERS,
         help=f"units labeled side by side, as ghost label --workers (default {UNIT_WORKERS}; 1: in turn)",
     )
-    parser.add_argument("--json", type=Path, default=RESULTS / "label_scaling.json")
+    add_json_argument(parser, __file__)
     args = parser.parse_args()
     results: dict = {
         "settings": {key: str(value) for key, value in vars(args).items()},
@@ -343,8 +334,7 @@ def main() -> None:
         "bytes per 1280x720 frame: "
         + ", ".join(f"{key} {value / 1024:.0f} KiB" for key, value in results["frame_bytes_720p"].items())
     )
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(results, indent=2, default=str))
+    write_json(args.json, results)
     print(f"wrote {args.json}")
 
 

@@ -18,15 +18,26 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
+import sys
 import tempfile
 from pathlib import Path
 
-import cv2
 import numpy as np
-from common import RESULTS, Timer, clip_truth, kitti_folder, kitti_truth, store_scores, synthetic_clip
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
+
+from benchmarks.common import (
+    Timer,
+    add_json_argument,
+    clip_truth,
+    frames_folder,
+    kitti_folder,
+    kitti_truth,
+    store_scores,
+    synthetic_clip,
+    write_json,
+)
 from ghost_tasks.config import LabelConfig, SfmConfig, parse_size
 from ghost_tasks.pipeline import label_video
 
@@ -81,23 +92,6 @@ def bare_recipe(image_dir: Path, work: Path, threads: int) -> dict:
     }
 
 
-def png_folder(source: str, out: Path) -> Path:
-    """The frames as a user would hand them to COLMAP: every sampled frame, lossless."""
-    out.mkdir()
-    if Path(source).is_dir():
-        for index, path in enumerate(sorted(Path(source).iterdir())):
-            cv2.imwrite(str(out / f"{index:06d}.png"), cv2.imread(str(path)))
-        return out
-    capture = cv2.VideoCapture(source)
-    index = 0
-    while True:
-        ok, image = capture.read()
-        if not ok:
-            return out
-        cv2.imwrite(str(out / f"{index:06d}.png"), image)
-        index += 1
-
-
 def measure(name: str, source: str, truth: dict, threads: int, repeats: int) -> dict:
     """`repeats` pairs, factory then bare, on the same frames: COLMAP's multi-threaded mapping
     varies run to run (the bare mapping took 29-181 s on one clip), so one pair decides little."""
@@ -110,7 +104,8 @@ def measure(name: str, source: str, truth: dict, threads: int, repeats: int) -> 
     factories, bares = [], []
     with tempfile.TemporaryDirectory() as scratch:
         work = Path(scratch)
-        images = png_folder(source, work / "png")
+        images = work / "png"  # the frames as a user would hand them to COLMAP: every one, lossless
+        frames_folder(source, images)
         for repeat in range(repeats):
             store = str(work / f"store{repeat}")
             with Timer() as timer:
@@ -166,7 +161,7 @@ def main() -> None:
     )
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=1, help="factory/bare pairs; the ratio of medians")
-    parser.add_argument("--json", type=Path, default=RESULTS / "label_speed.json")
+    add_json_argument(parser, __file__)
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     results = {"settings": {key: str(value) for key, value in vars(args).items()}}
@@ -183,8 +178,7 @@ def main() -> None:
             results["kitti_03"] = measure(
                 "kitti_03", str(folder), kitti_truth(args.kitti_frames), args.threads, args.repeats
             )
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(results, indent=2, default=str))
+    write_json(args.json, results)
     print(f"wrote {args.json}")
 
 

@@ -23,19 +23,24 @@ import json
 import logging
 import shutil
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from common import (
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
+
+from benchmarks.common import (
     HELDOUT_RENDERS,
     INTERSTATE,
     LANES,
     MIDDLE,
-    RESULTS,
     SWEEP,
     UDACITY,
+    add_json_argument,
     clip_truth,
+    command,
     kitti_folder,
     kitti_truth,
     store_lane_scores,
@@ -44,10 +49,9 @@ from common import (
     synthetic_clip,
     write_json,
 )
-
 from ghost_tasks import geometry
 
-SWEEP_FRAMES = 180  # the sweep's clip length (issue 14), every clip thinned
+SWEEP_FRAMES = 180  # the sweep's clip length (benchmarks/label_sweep.py), every clip thinned
 TUNED = {f"sweep_{name}" for name in SWEEP} | {"kitti03_0_299", "udacity"}
 CLIPS = (
     [f"sweep_{name}" for name in SWEEP]
@@ -225,7 +229,7 @@ def main() -> None:
     parser.add_argument(
         "--frames", type=int, default=0, help="render each synthetic clip this long (smoke runs; 0: its own)"
     )
-    parser.add_argument("--json", type=Path, default=RESULTS / "label_stability.json")
+    add_json_argument(parser, __file__)
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     names = [name for name in args.clips.split(",") if name]
@@ -238,8 +242,12 @@ def main() -> None:
         clips = [clip for clip in json.loads(args.json.read_text())["clips"] if clip["clip"] not in names]
     for name in names:
         print(f"{name}:", flush=True)
-        clips.append(measure_clip(name, args.runs, args.work, args.frames))
-        write_json(args.json, {"clips": clips}, indent=1)
+        clips.append(measure_clip(name, args.runs, args.work, args.frames) | {"command": command()})
+        # The clips kept from the file were measured by earlier commands: it records each of them.
+        commands = list(dict.fromkeys(clip["command"] for clip in clips if "command" in clip))
+        write_json(
+            args.json, {"command": commands if len(commands) > 1 else command(), "clips": clips}, indent=1
+        )
     print(table(clips))
     print(f"wrote {args.json}")
 

@@ -1,13 +1,13 @@
-"""Labeling accuracy off the tuning set (issue 14): a synthetic sweep, real checks and a diagnosis.
+"""Labeling accuracy off the tuning set: a synthetic sweep, real checks and a diagnosis.
 
 The synthetic clips vary one factor at a time around a middle clip (FOV 90 deg, 1.5 m, 8 m/s,
 pinhole, left turn): field of view, camera height, speed, lens distortion, turns with a stop,
-plus the known hard case of issue 14 (FOV 53 deg, 1.0 m, 6 m/s). Real: KITTI-03 frames 0-299
+plus the known hard case (FOV 53 deg, 1.0 m, 6 m/s). Real: KITTI-03 frames 0-299
 (the tuning set: every default was chosen on it) and kitti_forward_straight (never tuned on;
 51 frames, so only frame 0 has a 5 s future).
 
-Each case is scored with `label_accuracy.score`, plus the focal chosen vs the true one and the
-trajectory error after similarity alignment. Two cheap diagnoses run on every case, by
+Each case is scored with `common.unit_scores` (as label_accuracy's are), plus the focal chosen
+vs the true one and the trajectory error after similarity alignment. Two cheap diagnoses run on every case, by
 re-drawing the same labels with one source of error removed (`labeling.label_frames`):
 - true_height: the estimated poses and camera, the height replaced by the true one in the
   model's units (true height / the model's similarity scale to the true trajectory);
@@ -25,35 +25,40 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import logging
+import sys
 import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
-from common import KITTI_K, MIDDLE, SWEEP
-from label_accuracy import (
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
+
+from benchmarks.common import (
     KITTI,
+    KITTI_FORWARD,
     KITTI_HEIGHT,
-    RESULTS,
+    MIDDLE,
+    SWEEP,
     CaseWithTruth,
+    add_json_argument,
     add_sfm_argument,
+    kitti_camera,
     kitti_poses,
-    run_folder,
-    score,
+    label_folder,
     sfm_overrides,
     synthetic_case,
+    unit_scores,
+    write_json,
 )
-
 from ghost_tasks import geometry
 from ghost_tasks.camera import Camera
 from ghost_tasks.camera_height import HeightEstimate
 from ghost_tasks.config import LabelConfig, SfmConfig
-from ghost_tasks.labeling import ChunkLabels, label_frames
+from ghost_tasks.labeling import UnitLabels, label_frames
 from ghost_tasks.sfm import SfmResult, SparseModel
 
-FORWARD = KITTI.parent / "kitti_forward_straight"
 FORWARD_K = (707.0912, 707.0912, 601.8873, 183.1104)  # calib.txt P0 (KITTI seqs 04-12)
 
 REAL = ("kitti03_tuning", "forward_straight_heldout")
@@ -62,12 +67,12 @@ REAL = ("kitti03_tuning", "forward_straight_heldout")
 def real_case(name: str) -> CaseWithTruth:
     """The real sequences as image folders with their GT poses, K and KITTI's 1.65 m height."""
     if name == "kitti03_tuning":
-        frames_dir, poses, params, frames = KITTI / "image_0", KITTI / "poses_gt.txt", KITTI_K, 300
+        frames_dir, poses, frames, camera = KITTI / "image_0", KITTI / "poses_gt.txt", 300, kitti_camera()
     else:
-        frames_dir, poses, params, frames = FORWARD / "image_l", FORWARD / "poses.txt", FORWARD_K, 51
-    first = cv2.imread(str(min(frames_dir.glob("*.png"))))
+        frames_dir, poses, frames = KITTI_FORWARD / "image_l", KITTI_FORWARD / "poses.txt", 51
+        height, width = cv2.imread(str(min(frames_dir.glob("*.png")))).shape[:2]
+        camera = Camera("PINHOLE", width, height, FORWARD_K)
     rotations, translations = kitti_poses(poses)
-    camera = Camera("PINHOLE", first.shape[1], first.shape[0], params)
     return CaseWithTruth(frames_dir, frames, rotations[:frames], translations[:frames], camera, KITTI_HEIGHT)
 
 
@@ -85,7 +90,7 @@ def model_scale(model: SparseModel, case: CaseWithTruth) -> float:
     return geometry.umeyama_similarity(*model_and_true_centers(model, case))[0]
 
 
-def camera_and_pose_errors(result: ChunkLabels, case: CaseWithTruth) -> dict:
+def camera_and_pose_errors(result: UnitLabels, case: CaseWithTruth) -> dict:
     """Focal chosen vs true, and the largest model's trajectory error after similarity alignment."""
     if not result.sfm.models:
         return {"focal_px": None, "true_focal_px": float(np.mean(case.camera.focal_xy))}
@@ -106,13 +111,13 @@ def camera_and_pose_errors(result: ChunkLabels, case: CaseWithTruth) -> dict:
     }
 
 
-def full_keyframe_of(result: ChunkLabels, frame_count: int) -> np.ndarray:
+def full_keyframe_of(result: UnitLabels, frame_count: int) -> np.ndarray:
     keyframe_of = np.arange(frame_count, dtype=np.int64)
-    keyframe_of[result.chunk.start : result.chunk.stop] = result.keyframe_of
+    keyframe_of[result.unit.start : result.unit.stop] = result.keyframe_of
     return keyframe_of
 
 
-def with_true_height(result: ChunkLabels, case: CaseWithTruth, config: LabelConfig) -> ChunkLabels:
+def with_true_height(result: UnitLabels, case: CaseWithTruth, config: LabelConfig) -> UnitLabels:
     """The same poses and camera, each model's height replaced by the true one in its units."""
     heights = {
         model.model_id: dataclasses.replace(
@@ -120,9 +125,9 @@ def with_true_height(result: ChunkLabels, case: CaseWithTruth, config: LabelConf
         )
         for model in result.sfm.models
     }
-    chunk = result.chunk
+    unit = result.unit
     labels = label_frames(
-        range(chunk.own_start, chunk.own_stop),
+        range(unit.own_start, unit.own_stop),
         case.frame_count,
         full_keyframe_of(result, case.frame_count),
         result.sfm.models,
@@ -132,7 +137,7 @@ def with_true_height(result: ChunkLabels, case: CaseWithTruth, config: LabelConf
     return dataclasses.replace(result, labels=labels, heights=heights)
 
 
-def with_truth_poses(result: ChunkLabels, case: CaseWithTruth, config: LabelConfig) -> ChunkLabels:
+def with_truth_poses(result: UnitLabels, case: CaseWithTruth, config: LabelConfig) -> UnitLabels:
     """True poses, camera and height through the labels' drawing and QC (no SfM, no keyframes)."""
     count = case.frame_count
     no_observations = np.zeros(0, np.int64)
@@ -151,28 +156,28 @@ def with_truth_poses(result: ChunkLabels, case: CaseWithTruth, config: LabelConf
     heights = {0: HeightEstimate(case.camera_height, {}, 0, 0.0, 0.0)}
     keyframe_of = np.arange(count, dtype=np.int64)
     labels = label_frames(
-        range(result.chunk.own_start, result.chunk.own_stop), count, keyframe_of, (model,), heights, config
+        range(result.unit.own_start, result.unit.own_stop), count, keyframe_of, (model,), heights, config
     )
     sfm = SfmResult((model,), case.camera.model, (), ("truth poses",))
-    return ChunkLabels(result.chunk, labels, sfm, heights, keyframe_of, {})
+    return UnitLabels(result.unit, labels, sfm, heights, keyframe_of, {})
 
 
-def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, ChunkLabels]:
-    result, seconds = run_folder(case.frames_dir, case.frame_count, config)
+def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, UnitLabels]:
+    result, seconds = label_folder(case.frames_dir, case.frame_count, config)
     horizon = config.horizon_frames
-    row = score(result, case.rotations, case.translations, case.camera, case.camera_height, horizon)
+    row = unit_scores(result, case.rotations, case.translations, case.camera, case.camera_height, horizon)
     row |= camera_and_pose_errors(result, case) | {"seconds": seconds}
     return row, result
 
 
-def diagnose_cheap(result: ChunkLabels, case: CaseWithTruth, config: LabelConfig) -> dict:
+def diagnose_cheap(result: UnitLabels, case: CaseWithTruth, config: LabelConfig) -> dict:
     horizon = config.horizon_frames
     out = {}
     for name, relabel in (("true_height", with_true_height), ("truth_poses", with_truth_poses)):
         if name == "true_height" and not result.sfm.models:
             continue
         relabeled = relabel(result, case, config)
-        out[name] = score(
+        out[name] = unit_scores(
             relabeled, case.rotations, case.translations, case.camera, case.camera_height, horizon
         )
     return out
@@ -185,7 +190,7 @@ def diagnose_true_k(case: CaseWithTruth, config: LabelConfig) -> dict:
     fixed = dataclasses.replace(config, sfm=true_k)
     row, result = measure(case, fixed)
     relabeled = with_true_height(result, case, fixed) if result.sfm.models else result
-    both = score(
+    both = unit_scores(
         relabeled, case.rotations, case.translations, case.camera, case.camera_height, fixed.horizon_frames
     )
     return {"true_K": row, "true_K_true_height": both}
@@ -251,17 +256,14 @@ def main() -> None:
     )
     parser.add_argument("--diagnose", type=int, default=3, help="worst cases to re-label with the true K")
     add_sfm_argument(parser)
-    parser.add_argument("--json", type=Path, default=RESULTS / "label_sweep.json")
+    add_json_argument(parser, __file__)
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
     config = LabelConfig(sfm=SfmConfig(**sfm_overrides(args)))
     results: dict = {"settings": vars(args) | {"json": str(args.json)}, "middle": MIDDLE, "cases": {}}
-    args.json.parent.mkdir(parents=True, exist_ok=True)
 
     def save() -> None:
-        args.json.write_text(json.dumps(results, indent=2, default=str))
-
-    from ghost_tasks.synth import SynthConfig
+        write_json(args.json, results)
 
     cases: dict[str, CaseWithTruth] = {}
     with tempfile.TemporaryDirectory(prefix="label_sweep.") as scratch:
@@ -282,7 +284,7 @@ def main() -> None:
                     settings["frames"], args.frames
                 )  # a smoke run shortens the hard case
                 (Path(scratch) / name).mkdir()
-                case = synthetic_case(Path(scratch) / name, SynthConfig(width=640, height=360, **settings))
+                case = synthetic_case(Path(scratch) / name, width=640, height=360, **settings)
                 kind = {"kind": "synthetic", "settings": settings}
             else:
                 case = real_case(name)

@@ -1,4 +1,4 @@
-"""Which training recipe finds the path on real footage it has never seen (issue 23)?
+"""Which training recipe finds the path on real footage it has never seen?
 
 Labels real and rendered clips into one store with the product path
 (`ghost_tasks.pipeline.label_video`, what `ghost label` runs), trains named variants (network,
@@ -85,25 +85,26 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
 
-from benchmarks.common import (  # noqa: E402
-    RESULTS,
+from benchmarks.common import (
     UDACITY,
+    add_json_argument,
+    command,
+    frames_folder,
     kitti_folder,
     kitti_images,
     kitti_truth,
     synthetic_clip,
     write_json,
 )
-from ghost_tasks.config import LabelConfig, parse_size  # noqa: E402
-from ghost_tasks.evaluate import MaskEvalConfig, evaluate_masks  # noqa: E402
-from ghost_tasks.evaluate.baselines import store_baselines  # noqa: E402
-from ghost_tasks.evaluate.metrics import binary_from_mask, mean_or_none, soft_iou  # noqa: E402
-from ghost_tasks.train import LossConfig, ModelConfig, TrainConfig, train  # noqa: E402
-from ghost_tasks.train.data import split_by_video  # noqa: E402
-from storage import open_store  # noqa: E402
+from ghost_tasks.config import LabelConfig, parse_size
+from ghost_tasks.evaluate import MaskEvalConfig, evaluate_masks
+from ghost_tasks.evaluate.baselines import store_baselines
+from ghost_tasks.evaluate.metrics import binary_from_mask, mean_or_none, soft_iou
+from ghost_tasks.train import LossConfig, ModelConfig, TrainConfig, train
+from ghost_tasks.train.data import split_by_video
+from storage import open_store
 
 # Training clips rendered by `ghost synth`: a turn each way, one with a stop (stationary frames).
 SYNTH_TRAIN = {
@@ -312,23 +313,17 @@ def write_truth(args: argparse.Namespace, truth_dir: Path, work: Path) -> dict[s
         clip = rendered(work, name, args.synth_frames, settings).parent
         folder = truth_dir / name
         shutil.rmtree(folder, ignore_errors=True)
-        (folder / "frames").mkdir(parents=True)
-        (folder / "masks").mkdir()
-        capture = cv2.VideoCapture(str(clip / "video.mp4"))
-        truth_names = {path.name for path in (clip / "masks").glob("*.png")}
-        index, kept = 0, 0
-        while True:
-            ok, image = capture.read()
-            if not ok:
-                break
-            name_png = f"{index:06d}.png"
-            if name_png in truth_names and index % args.synth_test_every == 0:
-                cv2.imwrite(str(folder / "frames" / name_png), image)
-                (folder / "masks" / name_png).write_bytes((clip / "masks" / name_png).read_bytes())
-                kept += 1
-            index += 1
-        capture.release()
-        counts[name] = kept
+        (folder / "masks").mkdir(parents=True)
+        # Every n-th frame that has a truth mask, with its mask beside it.
+        kept = {
+            int(path.stem)
+            for path in (clip / "masks").glob("*.png")
+            if int(path.stem) % args.synth_test_every == 0
+        }
+        frames = frames_folder(clip / "video.mp4", folder / "frames", keep=kept.__contains__)
+        for frame in frames:
+            (folder / "masks" / frame.name).write_bytes((clip / "masks" / frame.name).read_bytes())
+        counts[name] = len(frames)
     return counts
 
 
@@ -645,7 +640,7 @@ def main() -> None:
         "--photometric", type=float, default=TrainConfig.photometric, help="jitter strength, 0 off"
     )
     parser.add_argument("--label-only", action="store_true", help="stop after labeling and writing the truth")
-    parser.add_argument("--json", type=Path, default=RESULTS / "learn_real.json")
+    add_json_argument(parser, __file__)
     parser.add_argument(
         "--resume",
         action="store_true",
@@ -692,7 +687,6 @@ def main() -> None:
         "settings": {
             key: str(value) if isinstance(value, Path) else value for key, value in vars(args).items()
         },
-        "command": " ".join(sys.argv),
         "split": {
             "kitti_train_frames": f"{args.kitti_train} labeled by ghost (the last "
             f"{LabelConfig().horizon_frames} have no future: no_future, not trained on)",
@@ -732,7 +726,8 @@ def main() -> None:
                 results["runs"][key] = finished[key] | {"resumed_from": str(args.json)}
                 print(f"\n{key}: kept from {args.json} (same recipe and labels)")
                 continue
-            run = train_and_score(args, config, truth_dir) | {"variant": name, "videos": videos[store_key]}
+            run = train_and_score(args, config, truth_dir)
+            run |= {"variant": name, "videos": videos[store_key], "command": command()}
             results["runs"][key] = run
             init = "ImageNet" if variant.pretrained else "random"
             epochs = ", ".join(f"{seconds:.0f}" for seconds in run["epoch_seconds"])

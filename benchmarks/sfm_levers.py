@@ -1,8 +1,8 @@
 """SfM levers one by one on the same frames: SIFT octave, matcher overlap, BA schedule, init, auto refit.
 
 Features are extracted and matched once per setting that changes them; each mapping variant
-then runs on the same database, so the times compare like with like (issue 10: "levers to
-measure, not guess"). The baseline is the bare paper recipe (COLMAP defaults + the paper's
+then runs on the same database, so the times compare like with like (each lever measured,
+not guessed). The baseline is the bare paper recipe (COLMAP defaults + the paper's
 1000 features, ratio 0.7, 30 inliers). Prints each figure, writes benchmarks/results/sfm_levers.json.
 
     .venv/bin/python benchmarks/sfm_levers.py [--frames 150] [--threads 2]
@@ -16,14 +16,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-import cv2
 import numpy as np
-from common import RESULTS, synthetic_clip
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
+
+from benchmarks.common import add_json_argument, frames_folder, synthetic_clip, write_json
 from ghost_tasks.config import SfmConfig
 
 PAPER = SfmConfig()  # the paper's three settings and the factory's relaxed init, defined once there
@@ -32,17 +34,6 @@ RELAXED_INIT = {
     "init_max_forward_motion": PAPER.relaxed_init_max_forward_motion,
     "init_min_num_inliers": PAPER.relaxed_init_min_num_inliers,
 }
-
-
-def decode(clip: Path, out: Path, start: int = 0, frames: int | None = None) -> list[str]:
-    """Frames start..start+frames-1 of the clip as PNG files (named by their clip index)."""
-    out.mkdir()
-    capture, index = cv2.VideoCapture(str(clip / "video.mp4")), 0
-    while (frame := capture.read())[0]:
-        if index >= start and (frames is None or index < start + frames):
-            cv2.imwrite(str(out / f"{index:06d}.png"), frame[1])
-        index += 1
-    return sorted(path.name for path in out.iterdir())
 
 
 def extract_and_match(
@@ -146,17 +137,18 @@ def truth_centres(clip: Path, names: list[str]) -> dict[str, np.ndarray]:
 def register_between(
     database: Path, reconstructions: dict, truth: dict[str, np.ndarray], threads: int
 ) -> dict:
-    """`sfm._register_between` on a thinned mapping: its time, and the camera-centre error of
+    """`sfm.colmap.register_between` on a thinned mapping: its time, and the camera-centre error of
     the mapped and the registered frames after a similarity alignment to the truth."""
     from ghost_tasks import geometry
-    from ghost_tasks.sfm import _Attempt, _register_between
+    from ghost_tasks.sfm.colmap import register_between
+    from ghost_tasks.sfm.types import Attempt
 
-    attempt = _Attempt(reconstructions, 0, 0.0, (), PAPER.map_every)
+    attempt = Attempt(reconstructions, 0, 0.0, (), PAPER.map_every)
     mapped = {
         image.name for rec in reconstructions.values() for image in rec.images.values() if image.has_pose
     }
     started = time.perf_counter()
-    _register_between(database, attempt, SfmConfig(map_every_from=0, num_threads=threads))
+    register_between(database, attempt, SfmConfig(map_every_from=0, num_threads=threads))
     seconds = time.perf_counter() - started
     rec = max(reconstructions.values(), key=lambda rec: rec.num_reg_images())
     images = [image for image in rec.images.values() if image.has_pose]
@@ -187,11 +179,11 @@ def main() -> None:
     parser.add_argument(
         "--skip-bare", action="store_true", help="leave out the bare recipe's own extraction and mapping"
     )
-    parser.add_argument("--json", type=Path, default=RESULTS / "sfm_levers.json")
+    add_json_argument(parser, __file__)
     args = parser.parse_args()
     import pycolmap
 
-    from ghost_tasks.sfm import _refit  # the factory's own refit, on the mapped model
+    from ghost_tasks.sfm.colmap import refit  # the factory's own refit, on the mapped model
 
     pycolmap.logging.minloglevel = 2
     results: dict = {"settings": {key: str(value) for key, value in vars(args).items()}}
@@ -200,7 +192,7 @@ def main() -> None:
         clip = synthetic_clip(work / "clip", frames=args.clip_frames or args.frames)
         results["true_focal_px"] = json.loads((clip / "truth.json").read_text())["camera"]["params"][0]
         images = work / "frames"
-        names = decode(clip, images, args.start, args.frames)
+        names = [path.name for path in frames_folder(clip / "video.mp4", images, args.start, args.frames)]
         bare_db, fast_db = work / "bare.db", work / "fast.db"
         if not args.skip_bare:
             results["bare_features"] = extract_and_match(
@@ -247,21 +239,20 @@ def main() -> None:
                     fast_db, mapped[name], truth_centres(clip, names), args.threads
                 )
             print(name, json.dumps(results[f"map_{name}"]), flush=True)
-        from ghost_tasks.sfm import _Attempt
+        from ghost_tasks.sfm.types import Attempt
 
         chosen = mapped.get("ba_ratio_1.4") or next(iter(mapped.values()))
-        attempt = _Attempt(chosen, max(rec.num_reg_images() for rec in chosen.values()), 0.0, ())
+        attempt = Attempt(chosen, max(rec.num_reg_images() for rec in chosen.values()), 0.0, ())
         started = time.perf_counter()
-        refit = _refit(attempt, "SIMPLE_RADIAL_FISHEYE")
+        refitted = refit(attempt, "SIMPLE_RADIAL_FISHEYE")
         results["fisheye_refit"] = {
             "seconds": time.perf_counter() - started,
-            "reprojection_px": refit.reprojection_error,
+            "reprojection_px": refitted.reprojection_error,
         }
     for key in ("bare_features", "bare_map", "octave0_features", "fisheye_refit"):
         if key in results:
             print(key, json.dumps(results[key], default=str))
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(results, indent=2, default=str))
+    write_json(args.json, results)
     print(f"wrote {args.json}")
 
 

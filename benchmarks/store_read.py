@@ -10,20 +10,21 @@ divided by the sample's own size (target <= 1.5). Writes benchmarks/results/stor
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import random
 import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
 
 import storage
+from benchmarks.common import add_json_argument, write_json
 from storage.schema import LabelRow
 
 VERSION = "bench"
@@ -72,24 +73,24 @@ def _mask(data: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
 
 
-def fill_store(uri: str, options: dict, samples: list[tuple[bytes, bytes]], chunk: int) -> str:
+def fill_store(uri: str, options: dict, samples: list[tuple[bytes, bytes]], shard_frames: int) -> str:
     store = storage.open_store(uri, options)
     video_id = storage.video_id_from_digest("0" * 64, "bench")
     frame_uris, label_uris = [], []
-    for start in range(0, len(samples), chunk):
-        indices = range(start, min(start + chunk, len(samples)))
+    for start in range(0, len(samples), shard_frames):
+        indices = range(start, min(start + shard_frames, len(samples)))
         frame_uris.append(
-            store.write_frame_chunk(
+            store.write_frame_shard(
                 video_id,
-                start // chunk,
+                start // shard_frames,
                 [{"frame_index": i, "timestamp_s": i / 10, "image": samples[i][0]} for i in indices],
             )
         )
         label_uris.append(
-            store.write_label_chunk(
+            store.write_unit_labels(
                 video_id,
                 VERSION,
-                start // chunk,
+                start // shard_frames,
                 [
                     LabelRow(
                         frame_index=i,
@@ -150,10 +151,16 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=120)
     parser.add_argument("--size", default="640x360", help="WIDTHxHEIGHT")
-    parser.add_argument("--chunk", type=int, default=40, help="frames per shard")
     parser.add_argument(
-        "--out", default=os.path.join(os.path.dirname(__file__), "results", "store_read.json")
+        "--shard-frames",
+        "--unit",
+        "--chunk",
+        dest="shard_frames",
+        type=int,
+        default=40,
+        help="frames per shard",
     )
+    add_json_argument(parser, __file__, "--out")
     args = parser.parse_args()
     width, height = (int(value) for value in args.size.split("x"))
 
@@ -164,7 +171,7 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory() as scratch:
         local_uri = os.path.join(scratch, "store")
-        video_id = fill_store(local_uri, {}, samples, args.chunk)
+        video_id = fill_store(local_uri, {}, samples, args.shard_frames)
         results.append(measure_store("local", local_uri, {}, video_id, order, sample_bytes))
         for index, (image, mask) in enumerate(samples):
             for folder, data in (("frames", image), ("masks", mask)):
@@ -199,7 +206,7 @@ def main() -> int:
             "client_kwargs": {"endpoint_url": endpoint, "region_name": "us-east-1"},
         }
         s3_uri = f"s3://{BUCKET}/store"
-        video_id = fill_store(s3_uri, options, samples, args.chunk)
+        video_id = fill_store(s3_uri, options, samples, args.shard_frames)
         results.append(measure_store("s3 (moto, loopback)", s3_uri, options, video_id, order, sample_bytes))
         fs = s3fs.S3FileSystem(**options, skip_instance_cache=True)
         for index, (image, mask) in enumerate(samples):
@@ -214,7 +221,7 @@ def main() -> int:
         server.stop()
 
     print(
-        f"{args.frames} samples of {width}x{height}, {args.chunk} per shard, mean sample "
+        f"{args.frames} samples of {width}x{height}, {args.shard_frames} per shard, mean sample "
         f"{sample_bytes / 1024:.1f} KiB"
     )
     print(f"{'backend':22} {'reader':10} {'samples/s':>10} {'KiB/sample':>11} {'read/size':>10}")
@@ -224,20 +231,17 @@ def main() -> int:
             f"{result.bytes_per_sample / 1024:11.1f}"
             f" {result.read_amplification:10.3f}"
         )
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    with open(args.out, "w") as handle:
-        json.dump(
-            {
-                "frames": args.frames,
-                "size": [width, height],
-                "chunk": args.chunk,
-                "target_read_amplification": 1.5,
-                "results": [asdict(result) for result in results],
-            },
-            handle,
-            indent=2,
-        )
-    print(f"wrote {args.out}")
+    write_json(
+        args.json,
+        {
+            "frames": args.frames,
+            "size": [width, height],
+            "shard_frames": args.shard_frames,
+            "target_read_amplification": 1.5,
+            "results": [asdict(result) for result in results],
+        },
+    )
+    print(f"wrote {args.json}")
     worst = max(result.read_amplification for result in results if result.reader == "store")
     return 0 if worst <= 1.5 else 1
 

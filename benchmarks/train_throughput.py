@@ -6,7 +6,7 @@
 
 Three figures tell where the limit is: the DataLoader alone (PNG decode + resize from a
 synthetic store of camera-sized frames), the model alone on a batch already in memory, and
-both together as `ghost train` runs them. Goal (issue 5): >= 200 images/s on one H100 at
+both together as `ghost train` runs them. Goal: >= 200 images/s on one H100 at
 704x1280 with the loader never the limit (loader images/s > compute images/s).
 Prints the figures and writes benchmarks/results/train_throughput.json.
 """
@@ -14,7 +14,6 @@ Prints the figures and writes benchmarks/results/train_throughput.json.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -24,7 +23,9 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
+
+from benchmarks.common import add_json_argument, write_json
 
 
 def main() -> None:
@@ -59,19 +60,22 @@ def main() -> None:
         "--loader-only", action="store_true", help="measure the loader only (e.g. 720p decode on a CPU box)"
     )
     parser.add_argument("--store", default=None, help="read this store instead of writing a synthetic one")
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "train_throughput.json"))
+    add_json_argument(parser, __file__, "--out")
     args = parser.parse_args()
 
     import torch
 
-    from ghost_tasks.train.data import ResizedSamples, parse_size
+    from ghost_tasks.config import parse_size
+    from ghost_tasks.train.data import SIZE_MULTIPLE, ResizedSamples
     from ghost_tasks.train.loop import default_workers, make_loader, resolve_device
 
     if args.threads:
         torch.set_num_threads(args.threads)
     device = resolve_device(args.device)
     cuda = device.type == "cuda"
-    size = parse_size(args.size or ("1280x704" if cuda else "256x128"))
+    size = parse_size(
+        args.size or ("1280x704" if cuda else "256x128"), native=False, multiple_of=SIZE_MULTIPLE
+    )
     frame_size = tuple(
         int(v) for v in (args.frame_size or ("1280x720" if cuda else "320x160")).lower().split("x")
     )
@@ -97,9 +101,9 @@ def main() -> None:
                 f"wrote synthetic store: {args.frames} frames {frame_size[0]}x{frame_size[1]} in "
                 f"{time.perf_counter() - start:.1f}s"
             )
-        from storage import open_store
+        from storage import open_store, torch_dataset
 
-        dataset = ResizedSamples(open_store(store_uri).torch_dataset(), size)
+        dataset = ResizedSamples(torch_dataset(open_store(store_uri)), size)
         loader = make_loader(dataset, batch, workers, cuda, shuffle=torch.Generator().manual_seed(0))
         stream = endless(loader)
 
@@ -133,10 +137,8 @@ def main() -> None:
     }
     for key, value in result.items():
         print(f"{key:>22}: {value}")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {out}")
+    write_json(args.json, result)
+    print(f"wrote {args.json}")
 
 
 def measure_model(

@@ -1,6 +1,6 @@
-"""The `dataset` flow: label a list of videos (or an inbox) into a store, one task per SfM chunk.
+"""The `dataset` flow: label a list of videos (or an inbox) into a store, one task per SfM work unit.
 
-Per video: ingest -> (already labeled at this version? done) -> label-chunk per chunk,
+Per video: ingest -> (already labeled at this version? done) -> label-unit per unit,
 fanned out with `.map` -> commit. A video that fails is recorded with its reason and the
 run goes on; `ghost flow dataset --inputs a.mp4 b.mp4 --store ./data/store`.
 """
@@ -13,10 +13,10 @@ from prefect import flow, get_run_logger, unmapped
 from prefect.futures import as_completed
 
 from flows.inputs import list_sources
-from flows.report import VideoRun, publish_report
+from flows.report import ALREADY_LABELED, FAILED, LABELED, VideoRun, publish_report, run_counts
 from flows.runners import build_task_runner
 from flows.settings import Execution, LabelSettings
-from flows.tasks import commit_labels, committed_labels, ingest, label_chunk
+from flows.tasks import commit_labels, committed_labels, ingest, label_unit
 from ghost_tasks.errors import GhostError
 from storage.names import resolve_store_uri
 
@@ -39,12 +39,12 @@ def label_videos(
     runs: dict[str, VideoRun] = {}
 
     def failed(source: str, reason: str) -> None:
-        runs[source] = VideoRun(source, "failed", reason=reason)
+        runs[source] = VideoRun(source, FAILED, reason=reason)
         logger.warning("%s failed: %s", source, reason)
 
     ingests = {ingest.submit(source, store, config.frames): source for source in sources}
-    labeling_now = []  # (source, ingest result, chunk futures)
-    # A video's chunks are submitted as soon as its ingest is done, so the SfM of one
+    labeling_now = []  # (source, ingest result, unit futures)
+    # A video's units are submitted as soon as its ingest is done, so the SfM of one
     # video overlaps the decoding of the next.
     for future in as_completed(list(ingests)):
         source = ingests[future]
@@ -54,21 +54,21 @@ def label_videos(
             continue
         done = committed_labels(store, ingest_result, config)
         if done is not None:
-            runs[source] = VideoRun(source, "already labeled", summary=done)
+            runs[source] = VideoRun(source, ALREADY_LABELED, summary=done)
             continue
-        chunks = label_chunk.map(
+        units = label_unit.map(
             unmapped(store),
             unmapped(ingest_result.video_id),
-            list(ingest_result.chunks),
+            list(ingest_result.units),
             unmapped(ingest_result.num_frames),
             unmapped(config),
             unmapped(execution.reuse_staged),
-            unmapped(execution.chunks_per_machine),
+            unmapped(execution.units_per_machine),
         )
-        labeling_now.append((source, ingest_result, chunks))
+        labeling_now.append((source, ingest_result, units))
     commits = {}
-    for source, ingest_result, chunks in labeling_now:
-        settled = [settle(chunk) for chunk in chunks]
+    for source, ingest_result, units in labeling_now:
+        settled = [settle(unit) for unit in units]
         reasons = [reason for _, reason in settled if reason]
         if reasons:
             failed(source, reasons[0])
@@ -80,7 +80,7 @@ def label_videos(
         if reason:
             failed(commits[future], reason)
         else:
-            runs[commits[future]] = VideoRun(commits[future], "labeled", summary=summary)
+            runs[commits[future]] = VideoRun(commits[future], LABELED, summary=summary)
     return [runs[source] for source in sources]
 
 
@@ -91,10 +91,7 @@ def label_and_report(store: str, sources: list[str], labeling: LabelSettings, ex
     )
     label_version = labeling.to_config().label_version
     publish_report(store, label_version, runs)
-    counts = {
-        status: sum(run.status == status for run in runs)
-        for status in ("labeled", "already labeled", "failed")
-    }
+    counts = run_counts(runs)
     get_run_logger().info("store %s, version %s: %s", store, label_version, counts)
     return {
         "store": store,

@@ -14,11 +14,10 @@ from prefect.cache_policies import NO_CACHE
 from flows.settings import known_keys
 from flows.train import GPU_TAG
 from ghost_tasks.errors import GhostError
-from ghost_tasks.evaluate import EvalConfig, EvalResult, MaskEvalConfig, MaskEvalResult
+from ghost_tasks.evaluate import EvalConfig, EvalResult, MaskEvalConfig, MaskEvalResult, headline
 
 EvalParameters = known_keys(EvalConfig)
 MaskEvalParameters = known_keys(MaskEvalConfig)
-HEADLINE = ("soft_iou", "soft_iou_multilane", "frames", "frames_multilane", "skipped", "missing_predictions")
 
 
 @task(name="evaluate-predictions", tags=[GPU_TAG], cache_policy=NO_CACHE)
@@ -45,18 +44,18 @@ def evaluate(config: EvalParameters | None = None, truth: MaskEvalParameters | N
     if truth is not None:
         return _publish_mask_evaluation(truth, evaluate_against_masks(truth))
     result = evaluate_predictions(config)
-    headline = {key: result.summary.get(key) for key in HEADLINE}
+    figures = headline(result.summary)
     create_table_artifact(
-        [headline], key="ghost-evaluation", description=f"OpenLaneV2 at {config.openlanev2_root}"
+        [figures], key="ghost-evaluation", description=f"OpenLaneV2 at {config.openlanev2_root}"
     )
     if result.report_path is not None:
         create_markdown_artifact(
-            f"# ghost evaluation\n\nSoft IoU {headline['soft_iou']}, multi-lane "
-            f"{headline['soft_iou_multilane']}.\n\n"
+            f"# ghost evaluation\n\nSoft IoU {figures['soft_iou']}, multi-lane "
+            f"{figures['soft_iou_multilane']}.\n\n"
             f"Report with best and worst frames: `{result.report_path}`",
             key="ghost-evaluation-report",
         )
-    return headline | {
+    return figures | {
         "json_path": str(result.json_path) if result.json_path else None,
         "report_path": str(result.report_path) if result.report_path else None,
     }
@@ -70,8 +69,8 @@ def _publish_mask_evaluation(config: MaskEvalConfig, result: MaskEvalResult) -> 
         for name, values in result.baselines.items()
     ]
     create_table_artifact(rows, key="ghost-evaluation", description=f"truth masks at {config.truth_dir}")
-    headline = {key: result.summary.get(key) for key in HEADLINE}
-    return headline | {
+    figures = headline(result.summary)
+    return figures | {
         "baselines": {name: values["soft_iou"] for name, values in result.baselines.items()},
         "json_path": str(result.json_path) if result.json_path else None,
         "report_path": None,

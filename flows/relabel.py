@@ -14,6 +14,7 @@ from prefect.cache_policies import NO_CACHE
 
 from flows.dataset import label_and_report
 from flows.inputs import list_sources
+from flows.report import FAILED, LABELED
 from flows.settings import Execution, LabelSettings
 from flows.tasks import RETRY_OPTIONS
 from storage.names import resolve_store_uri
@@ -40,7 +41,7 @@ def relabel(
     store = resolve_store_uri(store)  # a UI or schedule parameter may be a relative path
     sources = list_sources(stored_sources(store) if all else [], inbox)
     result = label_and_report(store, sources, labeling, execution)
-    if all and not result["counts"]["labeled"] and not result["counts"]["failed"]:
+    if all and not result["counts"][LABELED] and not result["counts"][FAILED]:
         get_run_logger().warning(
             "all=True but every video is already at %s: change a labeling setting for a new version",
             result["label_version"],

@@ -24,12 +24,21 @@ OVERLAYS_PER_VIDEO = 2
 OVERLAY_VIDEOS = 3  # at most this many videos get previews in one report
 
 
+# A source's fate in a run, as the flows' result counts and the run report name it.
+RUN_STATUSES = LABELED, ALREADY_LABELED, FAILED = ("labeled", "already labeled", "failed")
+
+
+def run_counts(runs) -> dict[str, int]:
+    """Sources per RUN_STATUSES entry, every status present (0 when none)."""
+    return {status: sum(run.status == status for run in runs) for status in RUN_STATUSES}
+
+
 @dataclass(frozen=True)
 class VideoRun:
     """One source's fate in a run: labeled now, labeled before, or failed with a reason."""
 
     source_uri: str
-    status: str  # "labeled" | "already labeled" | "failed"
+    status: str  # one of RUN_STATUSES
     summary: VideoSummary | None = None
     reason: str | None = None
 
@@ -95,10 +104,7 @@ def markdown_report(store_uri: str, label_version: str, runs: list[VideoRun]) ->
     from storage import open_store
 
     store = open_store(store_uri)
-    counts = {
-        status: sum(run.status == status for run in runs)
-        for status in ("labeled", "already labeled", "failed")
-    }
+    counts = run_counts(runs)
     lines = [
         "# ghost labeling run",
         "",
@@ -106,7 +112,7 @@ def markdown_report(store_uri: str, label_version: str, runs: list[VideoRun]) ->
         + ", ".join(f"{count} {status}" for status, count in counts.items()),
         "",
     ]
-    failed = [run for run in runs if run.status == "failed"]
+    failed = [run for run in runs if run.status == FAILED]
     if failed:
         lines += ["## Failed", ""] + [f"- `{_name(run.source_uri)}`: {run.reason}" for run in failed] + [""]
     shown = [run.summary for run in runs if run.summary is not None][:OVERLAY_VIDEOS]

@@ -25,7 +25,7 @@ def _require_api_server(runner: str) -> None:
 def build_task_runner(execution: Execution):
     """The task runner `execution` asks for."""
     if execution.runner == "threads":
-        return ThreadPoolTaskRunner(max_workers=execution.max_workers)
+        return ThreadPoolTaskRunner(max_workers=execution.workers)
     _require_api_server(execution.runner)
     if execution.runner == "dask":
         try:
@@ -34,10 +34,10 @@ def build_task_runner(execution: Execution):
             raise GhostError("runner 'dask' needs prefect-dask: pip install -e '.[dask]'") from None
         if execution.address:
             return DaskTaskRunner(address=execution.address)
-        # One thread per worker process: COLMAP parallelises inside a chunk already.
+        # One thread per worker process: COLMAP parallelises inside a unit already.
         return DaskTaskRunner(
             cluster_class="distributed.LocalCluster",
-            cluster_kwargs={"n_workers": execution.max_workers, "threads_per_worker": 1, "processes": True},
+            cluster_kwargs={"n_workers": execution.workers, "threads_per_worker": 1, "processes": True},
         )
     if execution.runner == "ray":
         try:
@@ -46,5 +46,5 @@ def build_task_runner(execution: Execution):
             raise GhostError("runner 'ray' needs prefect-ray: pip install -e '.[ray]'") from None
         if execution.address:
             return RayTaskRunner(address=execution.address)
-        return RayTaskRunner(init_kwargs={"num_cpus": execution.max_workers})
+        return RayTaskRunner(init_kwargs={"num_cpus": execution.workers})
     raise GhostError(f"unknown runner {execution.runner!r}; choose threads, dask or ray")

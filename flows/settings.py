@@ -11,10 +11,19 @@ import dataclasses
 import typing
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, Field, create_model, model_validator
+from pydantic import BaseModel, BeforeValidator, Field, create_model, field_validator, model_validator
 
 from ghost_tasks.config import LabelConfig
-from ghost_tasks.settings import LABEL_SETTINGS, UNIT_WORKERS, LabelSetting, label_config, unit_threads
+from ghost_tasks.errors import GhostError
+from ghost_tasks.settings import (
+    LABEL_SETTINGS,
+    UNIT_WORKERS,
+    WORKERS_HELP,
+    LabelSetting,
+    check_workers,
+    label_config,
+    unit_threads,
+)
 
 
 def check_keys(value: Any, cls: type) -> Any:
@@ -85,12 +94,18 @@ class Execution(KnownKeys):
     address: str | None = Field(
         None, description="dask scheduler (tcp://host:8786) or ray address; none: a local cluster"
     )
-    max_workers: int = Field(
-        UNIT_WORKERS, ge=1, description="concurrent tasks (threads, or local cluster workers)"
-    )
+    workers: int = Field(UNIT_WORKERS, description=f"{WORKERS_HELP} (threads, or local cluster workers)")
     reuse_staged: bool = Field(
-        True, description="reuse chunks an earlier run staged in the store (checked intact there)"
+        True, description="reuse units an earlier run staged in the store (checked intact there)"
     )
+
+    @field_validator("workers")
+    @classmethod
+    def _workers(cls, workers: int) -> int:
+        try:
+            return check_workers(workers)
+        except GhostError as error:
+            raise ValueError(str(error)) from None
 
     @property
     def remote(self) -> bool:
@@ -98,14 +113,14 @@ class Execution(KnownKeys):
         return self.runner != "threads" and bool(self.address)
 
     @property
-    def chunks_per_machine(self) -> int:
-        """Chunks that share one machine's cores and scratch disk at a time."""
-        return 1 if self.remote else self.max_workers
+    def units_per_machine(self) -> int:
+        """Units that share one machine's cores and scratch disk at a time."""
+        return 1 if self.remote else self.workers
 
     def colmap_threads(self, labeling: LabelSettings) -> int | None:
-        """Share this machine's threads (default: its cores) between concurrent chunks, as
-        `ghost label --workers` does; a remote cluster's workers take `threads` per chunk, or
+        """Share this machine's threads (default: its cores) between concurrent units, as
+        `ghost label --workers` does; a remote cluster's workers take `threads` per unit, or
         their own cores."""
         if self.remote:
             return labeling.threads
-        return unit_threads(labeling.threads, self.chunks_per_machine)
+        return unit_threads(labeling.threads, self.units_per_machine)

@@ -1,4 +1,4 @@
-"""Prefect tasks around ghost_tasks.pipeline: one per video step and one per SfM chunk.
+"""Prefect tasks around ghost_tasks.pipeline: one per video step and one per SfM work unit.
 
 Tasks pass URIs and small frozen values, never arrays or pycolmap objects. Retries are for
 transient I/O only; a GhostError (bad input or setting) fails once with its reason.
@@ -16,10 +16,10 @@ from prefect.tasks import exponential_backoff
 from ghost_tasks import pipeline
 from ghost_tasks.config import FramesConfig, LabelConfig
 from ghost_tasks.errors import GhostError
-from ghost_tasks.frames import Chunk
+from ghost_tasks.frames import WorkUnit
 from ghost_tasks.progress import ProgressEvent, Stage
 
-COLMAP_TAG = "colmap"  # `prefect concurrency-limit create colmap N` caps concurrent SfM chunks
+COLMAP_TAG = "colmap"  # `prefect concurrency-limit create colmap N` caps concurrent SfM work units
 RETRIES = 3
 RETRY_BACKOFF_S = 10.0  # 10, 20, 40 s: long enough for an S3 throttle or a network blip
 # Exceptions that say the input or the setting is wrong, even though they are OSErrors.
@@ -100,36 +100,36 @@ def ingest(source_uri: str, store_uri: str, frames: FramesConfig) -> pipeline.In
 def committed_labels(
     store_uri: str, ingest_result: pipeline.IngestResult, config: LabelConfig
 ) -> pipeline.VideoSummary | None:
-    """The store is the authority on finished videos: a committed version skips all its chunks."""
+    """The store is the authority on finished videos: a committed version skips all its units."""
     return pipeline.existing_summary(store_uri, ingest_result, config)
 
 
 @task(
-    name="label-chunk",
-    task_run_name="label {video_id} chunk {chunk.chunk_index}",
+    name="label-unit",
+    task_run_name="label {video_id} unit {unit.index}",
     tags=[COLMAP_TAG],
     # No result cache: the store decides what is done (a staged shard found and checked there),
     # so a deleted, moved or second store can never be answered with another store's shard.
     cache_policy=NO_CACHE,
     **RETRY_OPTIONS,
 )
-def label_chunk(
+def label_unit(
     store_uri: str,
     video_id: str,
-    chunk: Chunk,
+    unit: WorkUnit,
     num_frames: int,
     config: LabelConfig,
     reuse_staged: bool = True,
     units_at_once: int = 1,
-) -> pipeline.ChunkOutcome:
-    """SfM, camera height, masks and QC for one chunk; writes an uncommitted label shard."""
-    progress = ProgressArtifact(f"{video_id} chunk {chunk.chunk_index}", step=1.0)
-    outcome = pipeline.label_video_chunk(
-        store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once
+) -> pipeline.UnitOutcome:
+    """SfM, camera height, masks and QC for one unit; writes an uncommitted label shard."""
+    progress = ProgressArtifact(f"{video_id} unit {unit.index}", step=1.0)
+    outcome = pipeline.label_unit(
+        store_uri, video_id, unit, num_frames, config, progress, reuse_staged, units_at_once
     )
     progress(ProgressEvent(Stage.DONE, 1, 1))
     how = "reused the staged shard of an earlier run" if outcome.reused else f"in {outcome.seconds:.0f} s"
-    get_run_logger().info("%s chunk %d: %s %s", video_id, chunk.chunk_index, outcome.counts, how)
+    get_run_logger().info("%s unit %d: %s %s", video_id, unit.index, outcome.counts, how)
     return outcome
 
 
@@ -143,7 +143,7 @@ def commit_labels(
     store_uri: str,
     ingest_result: pipeline.IngestResult,
     config: LabelConfig,
-    outcomes: list[pipeline.ChunkOutcome],
+    outcomes: list[pipeline.UnitOutcome],
 ) -> pipeline.VideoSummary:
-    """All chunk shards of a video become one label version at once (readers never see half)."""
+    """All unit shards of a video become one label version at once (readers never see half)."""
     return pipeline.commit_video_labels(store_uri, ingest_result, config, outcomes)

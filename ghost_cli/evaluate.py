@@ -155,7 +155,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 def run_evaluate_truth(args: argparse.Namespace) -> int:
     from ghost_cli.arguments import store_uri_argument
     from ghost_tasks.errors import GhostError
-    from ghost_tasks.evaluate import MaskEvalConfig, evaluate_masks
+    from ghost_tasks.evaluate import MaskEvalConfig, evaluate_masks, headline
 
     _refuse_options(args, OPENLANEV2_ONLY, "--truth (masks are scored at their own size)")
     if args.store is None:
@@ -175,8 +175,7 @@ def run_evaluate_truth(args: argparse.Namespace) -> int:
             device=args.device,
         )
     )
-    keys = ("soft_iou", "frames", "skipped", "missing_predictions")
-    headline = {key: result.summary[key] for key in keys}
-    headline["baselines"] = {name: values["soft_iou"] for name, values in result.baselines.items()}
-    print(json.dumps(headline))
+    figures = headline(result.summary)
+    figures["baselines"] = {name: values["soft_iou"] for name, values in result.baselines.items()}
+    print(json.dumps(figures))
     return 0

@@ -60,6 +60,7 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from flows.report import FAILED
     from flows.runners import build_task_runner
     from flows.settings import Execution, LabelSettings
 
@@ -99,4 +100,4 @@ def run(args: argparse.Namespace) -> int:
         f"store: {result['store']}, label version {result['label_version']}"
         f" (inspect: ghost store info --store {result['store']}; UI: docs/orchestration.md)"
     )
-    return 1 if result["counts"]["failed"] else 0
+    return 1 if result["counts"][FAILED] else 0

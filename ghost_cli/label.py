@@ -11,7 +11,7 @@ import threading
 from ghost_cli.arguments import add_label_arguments, add_store_argument, label_values
 from ghost_tasks.errors import GhostError
 from ghost_tasks.progress import ProgressEvent, Stage
-from ghost_tasks.settings import UNIT_WORKERS
+from ghost_tasks.settings import UNIT_WORKERS, WORKERS_HELP, check_workers
 
 logger = logging.getLogger(__name__)
 
@@ -26,7 +26,7 @@ def register(subparsers) -> None:
         "--workers",
         type=int,
         default=UNIT_WORKERS,
-        help=f"work units of a video labeled side by side, sharing --threads (default: {UNIT_WORKERS})",
+        help=f"{WORKERS_HELP} (default: {UNIT_WORKERS})",
     )
     add_label_arguments(label)
     label.set_defaults(func=run_label)
@@ -49,7 +49,7 @@ def register(subparsers) -> None:
 
 
 class StageBars:
-    """One tqdm bar per stage and work unit ("drive chunk 0 match"): a unit's next stage closes
+    """One tqdm bar per stage and work unit ("drive unit 0 match"): a unit's next stage closes
     that unit's bar; units labeled side by side (`--workers`) each keep their own."""
 
     def __init__(self, label: str) -> None:
@@ -88,8 +88,7 @@ def run_label(args: argparse.Namespace) -> int:
     from ghost_tasks.pipeline import label_video
     from ghost_tasks.settings import label_config
 
-    if args.workers < 1:
-        raise GhostError(f"--workers must be at least 1, got {args.workers}")
+    check_workers(args.workers)
     config = label_config(label_values(args))
     store_uri = args.store
     failures = 0

@@ -99,8 +99,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
+    from ghost_tasks.config import parse_size
     from ghost_tasks.train import ModelConfig, TrainConfig, train
-    from ghost_tasks.train.data import parse_size
+    from ghost_tasks.train.data import SIZE_MULTIPLE
 
     config = TrainConfig(
         store=args.store,
@@ -111,7 +112,7 @@ def run_train(args: argparse.Namespace) -> int:
         ),
         epochs=args.epochs,
         lr=args.lr,
-        size=parse_size(args.size),
+        size=parse_size(args.size, native=False, multiple_of=SIZE_MULTIPLE),
         batch_size=args.batch_size,
         workers=args.workers,
         device=args.device,

@@ -1,3 +1,8 @@
 """GHOST labeling steps: one module per pipeline step, pure and typed."""
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("ghost")  # pyproject.toml's, the one declaration (it feeds the label version)
+except PackageNotFoundError:  # a source tree that was never installed: `make` installs it
+    __version__ = "0+unknown"

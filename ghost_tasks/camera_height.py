@@ -18,7 +18,7 @@ from scipy.stats import theilslopes
 
 from ghost_tasks.config import HeightConfig
 from ghost_tasks.geometry import camera_centers
-from ghost_tasks.sfm import SparseModel
+from ghost_tasks.sfm.types import SparseModel
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,6 @@ CAMERA_MODEL_CHOICES = (
     "PINHOLE",
     "SIMPLE_PINHOLE",
 )
-IMAGE_FORMATS = ("jpeg", "png")  # how the store keeps frames (FramesConfig.image_format)
 MAPPERS = ("incremental", "global")  # SfmConfig.mapper: COLMAP's incremental mapper or GLOMAP
 SFM_DEVICES = ("auto", "cpu", "cuda")  # SfmConfig.device
 
@@ -36,22 +35,28 @@ class FramesConfig:
     fps: float = 10.0  # paper §III-A: "temporally subsampled at 10 fps"
     size: tuple[int, int] | None = (1280, 720)  # paper §III-A: 720x1280 (W, H); None = native
     source_fps: float = 10.0  # image folders carry no timing; KITTI and the paper run at 10 Hz
-    # Frames one SfM work unit labels. The paper maps 20-minute (12,000-frame) chunks
-    # (§III-B); a label needs only 5 s of poses in one model: KITTI-03 scored the same with
-    # 100/150/300-frame units (IoU 0.918/0.919/0.922), and mapping cost per frame grew from
-    # 0.30 s (300-frame model) to 0.57 s (600) on synthetic clips, while the 60 re-mapped
-    # overlap frames cost 20 % of a 300-frame unit (docs/labeling.md, "Work units").
-    chunk_frames: int = 300
-    chunk_overlap: int = 50  # = mask horizon, so a unit's last owned frames keep their 5 s future
+    # Frames one SfM work unit labels. The paper maps 20-minute (12,000-frame) chunks (§III-B); a
+    # label needs only 5 s of poses in one model: KITTI-03 scored the same with 100-300-frame units,
+    # and 600-frame ones cost more per frame than their smaller overlap saves (docs/labeling.md,
+    # "Work units").
+    unit_frames: int = 300
+    unit_overlap: int = 50  # = mask horizon, so a unit's last owned frames keep their 5 s future
     # Frames before a unit's own range: its first owned poses get neighbours on both sides,
     # as the sequential matcher's 10-frame overlap gives every interior frame.
-    chunk_warmup: int = 10
+    unit_warmup: int = 10
     min_frames: int = 20  # below this SfM has too little baseline to make a model (measured)
-    # Stored frame encoding. PNG cost ~1.8 MB per 720p frame (~1.8 TB for the paper's million
-    # frames); JPEG at quality 95 is ~8x smaller (docs/store.md, measured) and SIFT on the
-    # decoded frame gave the same IoU (docs/labeling.md, "Speed"). "png" keeps them lossless.
+    # Stored frame encoding. PNG cost 588 KiB per 720p dashcam frame (~0.6 TB for the paper's million
+    # frames); JPEG at quality 95 is 126 KiB and SIFT on the decoded frame gave the
+    # same IoU (docs/labeling.md, "Frames"). "png" keeps them lossless.
     image_format: str = "jpeg"
-    jpeg_quality: int = 95  # issue 10: >= 95
+    jpeg_quality: int = 95  # at least 95: the quality that same-IoU comparison was made at
+
+    def sampling(self) -> dict:
+        """What makes the same file another video in the store (`storage.names.video_id_of`)."""
+        settings = {"fps": self.fps, "size": self.size, "source_fps": self.source_fps}
+        if self.image_format != "png":  # PNG stores keep the ids they had before JPEG existed
+            settings |= {"image_format": self.image_format, "jpeg_quality": self.jpeg_quality}
+        return settings
 
 
 @dataclass(frozen=True)
@@ -66,9 +71,9 @@ class KeyframeConfig:
 @dataclass(frozen=True)
 class SfmConfig:
     max_num_features: int = 1000  # paper §III-B: "maximum of 1,000 features per frame"
-    # COLMAP's default -1 upsamples every frame 2x before SIFT; with 1000 features kept that
-    # buys nothing on video: 0 extracted 3.8x faster (7.5 vs 28.6 s, 150 synthetic 640x360
-    # frames) and the mapper then ran 29 vs 47 s (docs/labeling.md, "Speed").
+    # COLMAP's default -1 upsamples every frame 2x before SIFT; with 1000 features kept that buys
+    # nothing on video: 0 extracts 3.8x and maps 1.6x faster, every frame still registered
+    # (docs/labeling.md, "SfM").
     first_octave: int = 0
     max_ratio: float = 0.7  # paper §III-B: "maximum matching ratio of 0.7"
     min_num_inliers: int = 30  # paper §III-B: "minimum number of inliers to 30"
@@ -79,8 +84,8 @@ class SfmConfig:
     camera_model: str = "auto"  # paper: SIMPLE_RADIAL_FISHEYE; auto picks it or SIMPLE_RADIAL per video
     auto_candidates: tuple[str, ...] = ("SIMPLE_RADIAL", "SIMPLE_RADIAL_FISHEYE")
     # `auto` maps once with the first candidate and refits the others by bundle adjustment on
-    # that model (1.7 s instead of two 120-frame reconstructions: issue 10); only when the first
-    # registers fewer than this share of the keyframes are the others mapped from scratch.
+    # that model (a short BA instead of another reconstruction; docs/labeling.md, "SfM"); only
+    # when the first registers fewer than this share of the keyframes are the others mapped from scratch.
     auto_remap_below: float = 0.8
     intrinsics: tuple[float, ...] | None = None  # known camera params (COLMAP order), kept fixed
     focal_length_factor: float = 1.2  # COLMAP's guess f = 1.2 max(W, H) when nothing is known
@@ -94,8 +99,7 @@ class SfmConfig:
     relaxed_init_min_num_inliers: int = 50
     # Video starts with forward motion more often than not, so the relaxed initial pair is
     # tried first and COLMAP's defaults only when it registers under half the frames: a
-    # failed default first attempt mapped every straight unit twice (issue 10, measured in
-    # docs/labeling.md, "Speed and scale").
+    # failed default first attempt mapped every straight unit twice (docs/labeling.md, "SfM").
     relaxed_init_first: bool = True
     # When this share of a unit's frames is nulled by a window rule (QcConfig: the mapping is bent),
     # the unit is mapped again from the same features: the other initial pair first, then
@@ -104,27 +108,25 @@ class SfmConfig:
     remap_when_implausible: float = 0.05
     remap_seeds: int = 2
     remap_attempts: int = 3
-    # COLMAP runs a global bundle adjustment each time the model grows by 10 % (ratio 1.1);
-    # on video the local BA already holds the new frames: 1.4 mapped the same 150 frames in
-    # 20.8 vs 29.1 s with the same focal (320.9 vs 321.0 px, truth 320; docs/labeling.md).
+    # COLMAP runs a global bundle adjustment each time the model grows by 10 % (ratio 1.1); on
+    # video the local BA already holds the new frames: 1.4 cut mapping time by ~30 % at the same
+    # focal (docs/labeling.md, "SfM").
     ba_global_frames_ratio: float = 1.4
     ba_global_points_ratio: float = 1.4
-    # Mapping cost per frame grew with the unit (0.095 s at 150 frames, 0.18 s at 360): global
-    # BA over long forward-motion tracks. On the same 360 frames (benchmarks/sfm_levers.py
-    # --frames 360) leaving out points whose frames other points already cover mapped in 50.9 vs
-    # 63.9 s, and 20 global BA iterations (COLMAP: 50) in 46.6 s, focal 317.7/317.6 vs 316.0 px
-    # (truth 320); local BA over 4 frames instead of 6 was slower (66.7 s).
+    # Mapping cost per frame grows with the unit (global BA over long forward-motion tracks). On a
+    # 360-frame unit, leaving out points whose frames other points already cover and 20 global BA
+    # iterations (COLMAP: 50) cut mapping time by ~27 %, focal within 2 px; local BA over 4 frames
+    # instead of 6 was slower (benchmarks/sfm_levers.py; docs/labeling.md, "SfM").
     ba_global_ignore_redundant_points: bool = True
     ba_global_max_iterations: int = 20
-    # 10 fps video is denser than SfM needs, and most of a unit's mapping time was global BA,
-    # whose cost grew faster than the unit (a 360-frame unit of the 1200-frame synthetic clip:
-    # 74 of 102 s). Mapping every 2nd frame and registering the others to the model by PnP
-    # afterwards took 16.4 + 0.7 s there, the registered frames as close to the true path as
-    # the mapped ones (docs/labeling.md, "Speed and scale"). 1 maps every frame.
+    # 10 fps video is denser than SfM needs, and most (~3/4) of a 360-frame unit's mapping was
+    # global BA, whose cost grows faster than the unit. Mapping every 2nd frame and registering the
+    # others by PnP afterwards was ~6x faster there, the registered frames as close to the true path
+    # as the mapped ones (docs/labeling.md, "SfM"). 1 maps every frame.
     map_every: int = 2
-    # Shorter units map every frame: their global BAs are cheap (under 4 s each below 110
-    # frames in that profile), and thinned, the two 70-frame halves of the cut clip in
-    # tests/labeling/test_units.py (35 mapped frames each) split into a third model in 1 run of 2.
+    # Shorter units map every frame: their global BAs are cheap, and thinned, the two 70-frame
+    # halves of the cut clip in tests/labeling/test_units.py (35 mapped frames each) split into a
+    # third model in 1 run of 2.
     map_every_from: int = 150
     # Tracks of a thinned model are half as long: its frames scored 0.986 vs 0.991 mapping every
     # frame (the 180-frame middle clip; mapped and registered frames alike). One global BA over
@@ -140,6 +142,32 @@ class SfmConfig:
         values.pop("num_threads")
         values.pop("device")
         return values
+
+    def check(self) -> None:
+        """The rules between fields, one place for `ghost label` and `sfm.reconstruct`."""
+        from ghost_tasks.camera import MODEL_PARAMS
+
+        for flag, value, choices in (
+            ("--camera-model", self.camera_model, CAMERA_MODEL_CHOICES),
+            ("--mapper", self.mapper, MAPPERS),
+            ("--device", self.device, SFM_DEVICES),
+        ):
+            if value not in choices:
+                raise InputError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
+        if self.map_every < 1:
+            raise InputError(f"map_every must be at least 1 (1 maps every frame), got {self.map_every}")
+        if self.intrinsics is None:
+            return
+        if self.camera_model == "auto":
+            raise InputError(
+                "--intrinsics needs --camera-model, e.g. --camera-model PINHOLE --intrinsics fx,fy,cx,cy"
+            )
+        names = MODEL_PARAMS[self.camera_model]
+        if len(self.intrinsics) != len(names):
+            raise InputError(
+                f"--camera-model {self.camera_model} takes {len(names)} parameters "
+                f"({','.join(names)}), got {len(self.intrinsics)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -218,17 +246,36 @@ class LabelConfig:
         return "v-" + hashlib.sha256(canonical.encode()).hexdigest()[:12]
 
 
-def parse_size(text: str) -> tuple[int, int] | None:
-    """`1280x720` -> (1280, 720); `native` -> None."""
+def parse_size(text: str, native: bool = True, multiple_of: int = 1) -> tuple[int, int] | None:
+    """`1280x720` -> (1280, 720), width first; `native` -> None where native size is allowed.
+
+    The one size parser: labeling takes any size or `native`; training sizes are multiples of
+    the network's stride (`train.data.SIZE_MULTIPLE`)."""
     if text.strip().lower() == "native":
-        return None
+        if native:
+            return None
+        raise InputError(
+            f"--size must be WxH here (e.g. {multiple_of * 40}x{multiple_of * 22}), not 'native'"
+        )
     try:
         width, height = (int(part) for part in text.lower().split("x"))
     except ValueError:
-        raise InputError(f"--size must be WxH (e.g. 1280x720) or 'native', got {text!r}") from None
+        example = "1280x720 or 'native'" if native else f"{multiple_of * 40}x{multiple_of * 22}"
+        raise InputError(f"--size must be WxH (e.g. {example}), got {text!r}") from None
     if width <= 0 or height <= 0:
         raise InputError(f"--size must be positive, got {text!r}")
+    check_multiple((width, height), multiple_of)
     return width, height
+
+
+def check_multiple(size: tuple[int, int], multiple_of: int) -> None:
+    """Both sides of `size` multiples of `multiple_of`, or a one-line error with the nearest size."""
+    width, height = size
+    if width % multiple_of or height % multiple_of:
+        near = "x".join(str(max(multiple_of, round(v / multiple_of) * multiple_of)) for v in size)
+        raise InputError(
+            f"size {width}x{height} is not a multiple of {multiple_of} on both sides; try {near}"
+        )
 
 
 def format_size(size: tuple[int, int] | None) -> str:

@@ -1,4 +1,4 @@
-"""Frames: decode a video or read an image folder, sample by timestamp, resize, plan chunks.
+"""Frames: decode a video or read an image folder, sample by timestamp, resize, plan work units.
 
 Sampling follows timestamps, not every k-th frame, so 29.97 or variable-rate sources still
 give 10 samples per second. A frame's index is its position in the sampled sequence.
@@ -34,14 +34,14 @@ class Frame:
 
 
 @dataclass(frozen=True)
-class Chunk:
+class WorkUnit:
     """One SfM work unit: frames [start, stop) go to SfM, labels are kept for [own_start, own_stop).
 
     Owned ranges partition the video, so each frame is labeled once. Before them, `warm-up`
     frames give the first owned poses neighbours on both sides; after them, the horizon's
     frames give the last owned frames their 5 s future in the same model."""
 
-    chunk_index: int
+    index: int
     start: int
     own_start: int
     own_stop: int
@@ -67,12 +67,18 @@ def fitted_size(width: int, height: int, box: tuple[int, int] | None) -> tuple[i
     return max(int(round(width * scale)), 1), max(int(round(height * scale)), 1)
 
 
+def resize(array: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """`array` (an image or mask) at (width, height): area averaging when shrinking, bilinear
+    when growing. The one resize rule of frames, training samples and baselines."""
+    height, width = array.shape[:2]
+    if (width, height) == tuple(size):
+        return array
+    shrink = size[0] * size[1] < width * height
+    return cv2.resize(array, tuple(size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
 def _resize(image: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
-    target = fitted_size(image.shape[1], image.shape[0], size)
-    if target == (image.shape[1], image.shape[0]):
-        return image
-    shrinking = target[0] < image.shape[1]
-    return cv2.resize(image, target, interpolation=cv2.INTER_AREA if shrinking else cv2.INTER_LINEAR)
+    return resize(image, fitted_size(image.shape[1], image.shape[0], size))
 
 
 def _as_bgr(image: np.ndarray) -> np.ndarray:
@@ -166,25 +172,25 @@ def _read_video(path: Path, config: FramesConfig) -> Iterator[Frame]:
         capture.release()
 
 
-def plan_chunks(num_frames: int, config: FramesConfig) -> list[Chunk]:
-    """Units of `chunk_frames` owned frames, `chunk_warmup` frames before and `chunk_overlap` after."""
-    if config.chunk_overlap < 0 or config.chunk_warmup < 0 or config.chunk_frames <= 0:
-        raise InputError("chunk_frames must be positive, chunk_overlap and chunk_warmup non-negative")
+def plan_units(num_frames: int, config: FramesConfig) -> list[WorkUnit]:
+    """Units of `unit_frames` owned frames, `unit_warmup` frames before and `unit_overlap` after."""
+    if config.unit_overlap < 0 or config.unit_warmup < 0 or config.unit_frames <= 0:
+        raise InputError("unit_frames must be positive, unit_overlap and unit_warmup non-negative")
     owned = [
-        [own_start, min(own_start + config.chunk_frames, num_frames)]
-        for own_start in range(0, num_frames, config.chunk_frames)
+        [own_start, min(own_start + config.unit_frames, num_frames)]
+        for own_start in range(0, num_frames, config.unit_frames)
     ]
     # A tiny tail cannot be reconstructed alone: the unit before it owns it too.
     if len(owned) > 1 and owned[-1][1] - owned[-1][0] < config.min_frames:
         tail_stop = owned.pop()[1]
         owned[-1][1] = tail_stop
     return [
-        Chunk(
+        WorkUnit(
             index,
-            max(own_start - config.chunk_warmup, 0),
+            max(own_start - config.unit_warmup, 0),
             own_start,
             own_stop,
-            min(own_stop + config.chunk_overlap, num_frames),
+            min(own_stop + config.unit_overlap, num_frames),
         )
         for index, (own_start, own_stop) in enumerate(owned)
     ]

@@ -1,6 +1,6 @@
-"""One chunk, end to end in memory: keyframes -> SfM -> camera height -> masks -> QC.
+"""One unit, end to end in memory: keyframes -> SfM -> camera height -> masks -> QC.
 
-This is the unit of work that flows fan out (one task per chunk) and that the CLI runs in a
+This is the unit of work that flows fan out (one task per unit) and that the CLI runs in a
 loop; it reads frames from a local scratch folder and returns values, never writing the store.
 """
 
@@ -16,13 +16,13 @@ import numpy as np
 from ghost_tasks import geometry
 from ghost_tasks.camera_height import HeightEstimate, estimate_camera_height, height_spread
 from ghost_tasks.config import LabelConfig, SfmConfig
-from ghost_tasks.frames import Chunk
+from ghost_tasks.frames import WorkUnit
 from ghost_tasks.keyframes import select_keyframes
 from ghost_tasks.masks import FutureTrack, ends_below_view, future_track, render_trajectory_mask
 from ghost_tasks.motion import ModelMotion, bottom_ray_slope, frame_motion, model_motion
 from ghost_tasks.progress import Progress, ProgressEvent, Stage
 from ghost_tasks.qc import FrameEvidence, classify_before_mask, classify_mask
-from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct
+from ghost_tasks.sfm import SfmFailure, SfmResult, SparseModel, reconstruct, remap_while_bent
 
 logger = logging.getLogger(__name__)
 
@@ -39,33 +39,33 @@ class FrameLabel:
 
 
 @dataclass(frozen=True)
-class ChunkLabels:
-    chunk: Chunk
+class UnitLabels:
+    unit: WorkUnit
     labels: tuple[FrameLabel, ...]  # one per owned frame, in order
     sfm: SfmResult
     heights: dict[int, HeightEstimate]  # per model id
-    keyframe_of: np.ndarray  # (stop - start,) keyframe frame index of each chunk frame
+    keyframe_of: np.ndarray  # (stop - start,) keyframe frame index of each unit frame
     stage_seconds: dict[str, float]  # wall time per stage, for benchmarks and UI artifacts
 
 
-def label_chunk(
+def label_unit(
     frame_paths: list[Path],
-    chunk: Chunk,
+    unit: WorkUnit,
     num_video_frames: int,
     work_dir: Path,
     config: LabelConfig,
     progress: Progress | None = None,
-) -> ChunkLabels:
-    """Label the owned frames of `chunk`; `frame_paths[i]` is frame `chunk.start + i`.
+) -> UnitLabels:
+    """Label the owned frames of `unit`; `frame_paths[i]` is frame `unit.start + i`.
 
     `progress` hears each stage as it starts (done 0 of total 1) and SfM's own counts
-    (Stage.EXTRACT, MATCH, MAP) at least every 10 s, each with detail "chunk <index>"."""
-    unit = f"chunk {chunk.chunk_index}"
+    (Stage.EXTRACT, MATCH, MAP) at least every 10 s, each with detail "unit <index>"."""
+    detail = f"unit {unit.index}"
 
     def notify(event: ProgressEvent) -> None:
-        event = replace(event, detail=unit)
+        event = replace(event, detail=detail)
         if progress is None:
-            logger.info("%s: %s", unit, event.stage.value)
+            logger.info("%s: %s", detail, event.stage.value)
         else:
             progress(event)
 
@@ -80,25 +80,23 @@ def label_chunk(
         clock["stage"], clock["since"] = stage, now
         notify(ProgressEvent(stage, 0, 1))
 
-    frame_indices = list(range(chunk.start, chunk.stop))
+    frame_indices = list(range(unit.start, unit.stop))
     report(Stage.KEYFRAMES)
     keyframe_local = select_keyframes(frame_paths, frame_indices, config.keyframes)
     keyframe_of = np.arange(num_video_frames, dtype=np.int64)
-    keyframe_of[chunk.start : chunk.stop] = keyframe_local
+    keyframe_of[unit.start : unit.stop] = keyframe_local
     keyframes = sorted(set(int(index) for index in keyframe_local))
     report(Stage.SFM)
-    logger.info(
-        "chunk %d: sfm on %d keyframes of %d frames", chunk.chunk_index, len(keyframes), len(frame_indices)
-    )
+    logger.info("unit %d: sfm on %d keyframes of %d frames", unit.index, len(keyframes), len(frame_indices))
     image_dir = frame_paths[0].parent
-    names = [frame_paths[index - chunk.start].name for index in keyframes]
-    owned = range(chunk.own_start, chunk.own_stop)
+    names = [frame_paths[index - unit.start].name for index in keyframes]
+    owned = range(unit.own_start, unit.own_stop)
 
     def attempt(sfm_config: SfmConfig, folder: Path, features: Path | None) -> _Mapping:
         if features is not None:
             report(Stage.SFM)  # mapping again
         sfm = _reconstruct(
-            image_dir, names, folder, replace(config, sfm=sfm_config), notify, chunk.chunk_index, features
+            image_dir, names, folder, replace(config, sfm=sfm_config), notify, unit.index, features
         )
         report(Stage.HEIGHT)
         heights = _estimate_heights(sfm, config)
@@ -106,11 +104,22 @@ def label_chunk(
         labels = label_frames(owned, num_video_frames, keyframe_of, sfm.models, heights, config)
         return _Mapping(sfm, heights, labels)
 
-    chosen = _map_again_if_implausible(
-        attempt(config.sfm, work_dir, None), attempt, work_dir, config, chunk.chunk_index
-    )
+    first = attempt(config.sfm, work_dir, None)
+    chosen = first
+    if first.sfm.database is not None:  # features to map again from
+        chosen, note = remap_while_bent(
+            first,
+            lambda retry, sfm_config: attempt(sfm_config, work_dir / f"remap{retry}", first.sfm.database),
+            bent=lambda mapping: mapping.implausible,
+            kept_by=lambda mapping: mapping.ok,
+            frames=len(first.labels),
+            config=config.sfm,
+            what=detail,
+        )
+        if note is not None:
+            chosen = replace(chosen, sfm=replace(chosen.sfm, notes=chosen.sfm.notes + (note,)))
     report(Stage.DONE)
-    return ChunkLabels(chunk, chosen.labels, chosen.sfm, chosen.heights, keyframe_local, stage_seconds)
+    return UnitLabels(unit, chosen.labels, chosen.sfm, chosen.heights, keyframe_local, stage_seconds)
 
 
 def _reconstruct(
@@ -119,14 +128,14 @@ def _reconstruct(
     work_dir: Path,
     config: LabelConfig,
     notify: Progress,
-    chunk_index: int,
+    unit_index: int,
     features: Path | None = None,
 ) -> SfmResult:
     try:
         return reconstruct(image_dir, names, work_dir, config.sfm, notify, features)
     except SfmFailure as failure:
-        # A chunk SfM cannot reconstruct still gets labels: every frame unregistered, with why.
-        logger.warning("chunk %d: %s", chunk_index, failure)
+        # A unit SfM cannot reconstruct still gets labels: every frame unregistered, with why.
+        logger.warning("unit %d: %s", unit_index, failure)
         return SfmResult((), config.sfm.camera_model, (), (str(failure),))
 
 
@@ -152,58 +161,6 @@ class _Mapping:
         return sum(label.window_rule != "" for label in self.labels)
 
 
-def _map_again_if_implausible(
-    first: _Mapping,
-    attempt,
-    work_dir: Path,
-    config: LabelConfig,
-    chunk_index: int,
-) -> _Mapping:
-    """Map the unit again from the same features when its windows say the mapping is bent.
-
-    A bent mapping is one outcome of a chaotic mapper (a wrong self-calibrated focal), and
-    another initial pair or seed is usually not bent (docs/labeling.md, "Correct before
-    discarding"). Each retry reuses the features and matches, so it costs one mapping; the
-    mapping with the most `ok` labels is kept: QC nulls what a bent mapping draws."""
-    share = first.implausible / max(len(first.labels), 1)
-    variants = _remap_variants(config.sfm)
-    if share < config.sfm.remap_when_implausible or first.sfm.database is None or not variants:
-        return first
-    tried = [first]
-    for index, (name, variant) in enumerate(variants):
-        logger.warning(
-            "chunk %d: %d of %d frames implausible; mapping again (%s)",
-            chunk_index,
-            tried[-1].implausible,
-            len(first.labels),
-            name,
-        )
-        tried.append(attempt(variant, work_dir / f"remap{index + 1}", first.sfm.database))
-        if tried[-1].implausible == 0:
-            break
-    kept = max(range(len(tried)), key=lambda index: tried[index].ok)  # the first of equals
-    names = ["first mapping"] + [name for name, _ in variants]
-    summary = "; ".join(
-        f"{names[index]}: {mapping.ok} ok, {mapping.implausible} implausible"
-        for index, mapping in enumerate(tried)
-    )
-    note = f"mapped again ({summary}): kept the {names[kept]}"
-    best = tried[kept]
-    logger.info("chunk %d: %s", chunk_index, note)
-    return replace(best, sfm=replace(best.sfm, notes=best.sfm.notes + (note,)))
-
-
-def _remap_variants(sfm: SfmConfig) -> list[tuple[str, SfmConfig]]:
-    """Mappings to try on a bent unit, in order: the other initial pair, then other seeds."""
-    other = "default" if sfm.relaxed_init_first else "relaxed"
-    variants = [(f"{other} initial pair", replace(sfm, relaxed_init_first=not sfm.relaxed_init_first))]
-    variants += [
-        (f"seed {sfm.random_seed + offset}", replace(sfm, random_seed=sfm.random_seed + offset))
-        for offset in range(1, sfm.remap_seeds + 1)
-    ]
-    return variants[: sfm.remap_attempts]
-
-
 def label_frames(
     frame_indices: range,
     num_video_frames: int,
@@ -214,7 +171,7 @@ def label_frames(
 ) -> tuple[FrameLabel, ...]:
     """Masks and QC alone, from given models and heights: one label per frame of `frame_indices`.
 
-    `label_chunk` calls it with what SfM and the height step found; the accuracy sweep
+    `label_unit` calls it with what SfM and the height step found; the accuracy sweep
     (benchmarks/label_sweep.py) calls it with true heights or true poses substituted, to measure
     how much of the error each step owns. `keyframe_of` covers the whole video."""
     motions = {model.model_id: _model_motion(model, heights[model.model_id], config) for model in models}

@@ -17,7 +17,7 @@ import numpy as np
 from ghost_tasks import geometry
 from ghost_tasks.camera import Camera
 from ghost_tasks.config import MaskConfig
-from ghost_tasks.sfm import SparseModel
+from ghost_tasks.sfm.types import SparseModel
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ OVERLAY_ALPHA = 0.5  # red blended in proportion to p, at most half over the fra
 JPEG_QUALITY = 80  # a 320-pixel preview stays near 15 KB
 
 
-def overlay_preview(frame_png: bytes, mask_png: bytes, width: int) -> bytes:
+def overlay_preview(frame_image: bytes, mask_png: bytes, width: int) -> bytes:
     """JPEG bytes of the frame scaled to `width` pixels wide, the mask's nonzero pixels in red.
 
     Small on purpose: a report embeds a few of these as data URIs, so the UI shows them
@@ -28,7 +28,7 @@ def overlay_preview(frame_png: bytes, mask_png: bytes, width: int) -> bytes:
     import cv2
     import numpy as np
 
-    frame = _decode(frame_png, cv2.IMREAD_COLOR, "frame")
+    frame = _decode(frame_image, cv2.IMREAD_COLOR, "frame")
     mask = _decode(mask_png, cv2.IMREAD_GRAYSCALE, "mask")
     height = round(frame.shape[0] * width / frame.shape[1])
     frame = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)

@@ -1,4 +1,4 @@
-"""Store-facing units of work: ingest a video, label one chunk, commit a video's labels.
+"""Store-facing units of work: ingest a video, label one unit, commit a video's labels.
 
 Each takes and returns small values (URIs, ids, counts), never arrays or pycolmap objects,
 so Prefect tasks can wrap them one to one and the CLI can run them in a loop.
@@ -6,7 +6,6 @@ so Prefect tasks can wrap them one to one and the CLI can run them in a loop.
 
 from __future__ import annotations
 
-import json
 import logging
 import tempfile
 import threading
@@ -18,10 +17,10 @@ from pathlib import Path
 
 import cv2
 
+from ghost_tasks import labeling
 from ghost_tasks.config import FramesConfig, LabelConfig
-from ghost_tasks.errors import GhostError, InputError, StorageFull
-from ghost_tasks.frames import Chunk, plan_chunks, read_frames
-from ghost_tasks.labeling import label_chunk
+from ghost_tasks.errors import InputError, StorageFull
+from ghost_tasks.frames import WorkUnit, plan_units, read_frames
 from ghost_tasks.memory import release_freed_heap
 from ghost_tasks.progress import Progress, ProgressEvent, Stage, no_progress
 from ghost_tasks.qc import STATUSES, summarize
@@ -30,9 +29,6 @@ from ghost_tasks.settings import UNIT_WORKERS, unit_threads
 logger = logging.getLogger(__name__)
 
 
-# Frames per frame shard: bounds the writer's memory (~0.7 GB at 720p) independently of the
-# SfM chunk length; frame shards are only a storage unit.
-FRAMES_PER_SHARD = 500
 # COLMAP scratch per frame beside the frames themselves (database, models): measured peaks
 # were 45 MiB for 150 synthetic 640x360 frames and 140 MiB for 300 KITTI frames, i.e.
 # ~0.2-0.3 MB per frame once the JPEG frames are taken out; 0.4 MB leaves a margin.
@@ -45,42 +41,40 @@ class IngestResult:
     store_uri: str
     source_uri: str
     num_frames: int
-    chunks: tuple[Chunk, ...]
+    units: tuple[WorkUnit, ...]
     reused: bool  # frames were already in the store
 
 
 @dataclass(frozen=True)
-class ChunkOutcome:
+class UnitOutcome:
     video_id: str
-    chunk_index: int
+    unit_index: int
     shard_uri: str
     counts: dict[str, int]
-    camera_heights: dict[str, float | None]  # "<chunk>/<model>" -> height in model units
+    camera_heights: dict[str, float | None]  # "<unit>/<model>" -> height in model units
     camera_model: str
     notes: tuple[str, ...]
     seconds: float
     stage_seconds: dict[str, float] = field(default_factory=dict)
     reused: bool = False  # an intact staged shard of an earlier run was found in the store
 
-    def as_chunk_meta(self, chunk: Chunk) -> dict:
+    def as_unit_meta(self, unit: WorkUnit) -> dict:
         """What the label shard's footer keeps, so a re-run can rebuild this outcome from the store."""
         values = asdict(self)
-        for name in ("video_id", "chunk_index", "shard_uri", "reused"):
+        for name in ("video_id", "unit_index", "shard_uri", "reused"):
             values.pop(name)
-        return {"bounds": chunk_bounds(chunk), "outcome": values}
+        return {"bounds": unit_bounds(unit), "outcome": values}
 
     @classmethod
-    def from_chunk_meta(cls, video_id: str, chunk: Chunk, shard_uri: str, meta: dict) -> ChunkOutcome:
+    def from_unit_meta(cls, video_id: str, unit: WorkUnit, shard_uri: str, meta: dict) -> UnitOutcome:
         values = dict(meta["outcome"])
         values["notes"] = tuple(values.get("notes", ()))
-        return cls(
-            video_id=video_id, chunk_index=chunk.chunk_index, shard_uri=shard_uri, reused=True, **values
-        )
+        return cls(video_id=video_id, unit_index=unit.index, shard_uri=shard_uri, reused=True, **values)
 
 
-def chunk_bounds(chunk: Chunk) -> list[int]:
-    """What makes two chunks the same work (with the video id and the label version)."""
-    return [chunk.chunk_index, chunk.start, chunk.own_start, chunk.own_stop, chunk.stop]
+def unit_bounds(unit: WorkUnit) -> list[int]:
+    """What makes two units the same work (with the video id and the label version)."""
+    return [unit.index, unit.start, unit.own_start, unit.own_stop, unit.stop]
 
 
 @dataclass(frozen=True)
@@ -99,56 +93,33 @@ class VideoSummary:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
-def _frames_digest(content_sha256: str, config: FramesConfig) -> str:
-    """A video id names content sampled with given settings: other fps/size is another video."""
-    import hashlib
-
-    settings = {"fps": config.fps, "size": config.size, "source_fps": config.source_fps}
-    if config.image_format != "png":  # PNG stores keep their ids (lossless frames, as before)
-        settings |= {"image_format": config.image_format, "jpeg_quality": config.jpeg_quality}
-    settings = json.dumps(settings, sort_keys=True)
-    return hashlib.sha256(f"{content_sha256}:{settings}".encode()).hexdigest()
-
-
 def ingest_video(
     source_uri: str, store_uri: str, config: FramesConfig, progress: Progress = no_progress
 ) -> IngestResult:
     """Decode, sample and resize a video (or image folder) into the store's frame shards."""
-    from storage import open_store, video_id_from_digest
+    from storage import open_store
+    from storage.names import video_id_of
     from storage.sources import absolute_source_uri, content_digest, local_source
 
     store = open_store(store_uri)
     with local_source(source_uri) as local_path:
         content_sha256 = content_digest(local_path)
-        video_id = video_id_from_digest(
-            _frames_digest(content_sha256, config), local_path.stem or local_path.name
-        )
+        video_id = video_id_of(content_sha256, config.sampling(), local_path.stem or local_path.name)
         if store.has_frames(video_id):
             num_frames = int(store.video_meta(video_id)["num_frames"])
             return IngestResult(
-                video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), True
+                video_id, store.uri, source_uri, num_frames, tuple(plan_units(num_frames, config)), True
             )
         expected = _expected_frames(local_path, config)
-        shard_uris: list[str] = []
-        buffer: list[dict] = []
+        writer = store.frame_writer(video_id, config.image_format, config.jpeg_quality)
         width = height = 0
         num_frames = 0
         for frame in read_frames(local_path, config):
             height, width = frame.image.shape[:2]
-            buffer.append(
-                {
-                    "frame_index": frame.frame_index,
-                    "timestamp_s": frame.timestamp_s,
-                    "image": encode_frame(frame.image, config),
-                }
-            )
+            writer.add(frame.frame_index, frame.timestamp_s, frame.image)
             num_frames += 1
             progress(ProgressEvent(Stage.FRAMES, num_frames, max(expected, num_frames)))
-            if len(buffer) == FRAMES_PER_SHARD:
-                shard_uris.append(store.write_frame_chunk(video_id, len(shard_uris), buffer))
-                buffer = []
-        if buffer:
-            shard_uris.append(store.write_frame_chunk(video_id, len(shard_uris), buffer))
+        shard_uris = writer.close()
         if num_frames < config.min_frames:
             raise InputError(
                 f"{source_uri}: too few frames ({num_frames} < {config.min_frames} after sampling at "
@@ -165,23 +136,8 @@ def ingest_video(
         }
         store.commit_frames(video_id, meta, shard_uris)
     return IngestResult(
-        video_id, store.uri, source_uri, num_frames, tuple(plan_chunks(num_frames, config)), False
+        video_id, store.uri, source_uri, num_frames, tuple(plan_units(num_frames, config)), False
     )
-
-
-def encode_frame(image, config: FramesConfig) -> bytes:
-    """A BGR frame as the store keeps it: JPEG at `jpeg_quality` or PNG (FramesConfig)."""
-    if config.image_format == "jpeg":
-        ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(config.jpeg_quality)])
-    elif config.image_format == "png":
-        ok, encoded = cv2.imencode(".png", image)
-    else:
-        raise GhostError(f"frame format must be jpeg or png, got {config.image_format!r}")
-    if not ok:
-        raise InputError(
-            f"a {image.shape[1]}x{image.shape[0]} frame could not be encoded as {config.image_format}"
-        )
-    return encoded.tobytes()
 
 
 def _expected_frames(path: Path, config: FramesConfig) -> int:
@@ -198,55 +154,49 @@ def _expected_frames(path: Path, config: FramesConfig) -> int:
     return int(count * min(1.0, config.fps / fps)) if fps and count > 0 else 0
 
 
-def label_video_chunk(
+def label_unit(
     store_uri: str,
     video_id: str,
-    chunk: Chunk,
+    unit: WorkUnit,
     num_frames: int,
     config: LabelConfig,
     progress: Progress = no_progress,
     reuse_staged: bool = True,
     units_at_once: int = 1,
-) -> ChunkOutcome:
-    """Label one chunk from the store's frames and write its (uncommitted) label shard.
+) -> UnitOutcome:
+    """Label one unit from the store's frames and write its (uncommitted) label shard.
 
-    A chunk an earlier (failed or killed) run already staged in this store is reused when the
+    A unit an earlier (failed or killed) run already staged in this store is reused when the
     store confirms its shard intact; `reuse_staged=False` labels it again regardless.
     `units_at_once`: units sharing this machine's scratch disk now, each counted as this one."""
     from storage import open_store
 
     store = open_store(store_uri)
     if reuse_staged:
-        staged = store.staged_label_chunk(
-            video_id, config.label_version, chunk.chunk_index, chunk_bounds(chunk)
-        )
+        staged = store.staged_unit_labels(video_id, config.label_version, unit.index, unit_bounds(unit))
         if staged is not None:
-            outcome = ChunkOutcome.from_chunk_meta(video_id, chunk, *staged)
-            logger.info(
-                "%s chunk %d: reusing staged shard %s", video_id, chunk.chunk_index, outcome.shard_uri
-            )
+            outcome = UnitOutcome.from_unit_meta(video_id, unit, *staged)
+            logger.info("%s unit %d: reusing staged shard %s", video_id, unit.index, outcome.shard_uri)
             return outcome
-    _check_scratch(store.frame_bytes(video_id, chunk.start, chunk.stop), chunk, units_at_once)
+    _check_scratch(store.frame_bytes(video_id, unit.start, unit.stop), unit, units_at_once)
     try:
-        return _label_unit(store, video_id, chunk, num_frames, config, progress)
-    finally:  # one unit's peak memory, however many units one process labels (issue 10)
+        return _label_unit(store, video_id, unit, num_frames, config, progress)
+    finally:  # one unit's peak memory, however many a process labels (docs/labeling.md, "Speed and scale")
         release_freed_heap()
 
 
 def _label_unit(
-    store, video_id: str, chunk: Chunk, num_frames: int, config: LabelConfig, progress: Progress
-) -> ChunkOutcome:
+    store, video_id: str, unit: WorkUnit, num_frames: int, config: LabelConfig, progress: Progress
+) -> UnitOutcome:
     """SfM, heights, masks and the staged shard of one unit; its arrays and models are freed
     when this returns, before the caller trims the heap."""
     from storage.schema import LabelRow
 
     started = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{chunk.chunk_index}-") as scratch:
+    with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{unit.index}-") as scratch:
         frames_dir = Path(scratch) / "frames"
-        paths = [
-            Path(path) for path in store.materialize_frames(video_id, chunk.start, chunk.stop, frames_dir)
-        ]
-        result = label_chunk(paths, chunk, num_frames, Path(scratch) / "sfm", config, progress)
+        paths = [Path(path) for path in store.materialize_frames(video_id, unit.start, unit.stop, frames_dir)]
+        result = labeling.label_unit(paths, unit, num_frames, Path(scratch) / "sfm", config, progress)
         frame_table = store.frames(video_id)
         timestamps = dict(zip(frame_table["frame_index"].to_pylist(), frame_table["timestamp_s"].to_pylist()))
         rows = [
@@ -258,7 +208,7 @@ def _label_unit(
                 camera_height=label.camera_height,
                 model_id=label.model_id,
                 mask=label.mask,
-                keyframe=int(result.keyframe_of[label.frame_index - chunk.start]),
+                keyframe=int(result.keyframe_of[label.frame_index - unit.start]),
             )
             for label in result.labels
         ]
@@ -267,40 +217,40 @@ def _label_unit(
             for model, model_dir in zip(result.sfm.models, result.sfm.model_dirs)
         }
         counts = Counter(label.status for label in result.labels)
-        outcome = ChunkOutcome(
+        outcome = UnitOutcome(
             video_id=video_id,
-            chunk_index=chunk.chunk_index,
+            unit_index=unit.index,
             shard_uri="",
             counts={status: counts.get(status, 0) for status in STATUSES},
             camera_heights={
-                f"{chunk.chunk_index}/{key}": value.camera_height for key, value in result.heights.items()
+                f"{unit.index}/{key}": value.camera_height for key, value in result.heights.items()
             },
             camera_model=result.sfm.camera_model,
             notes=result.sfm.notes,
             seconds=time.perf_counter() - started,
             stage_seconds=dict(result.stage_seconds),
         )
-        shard_uri = store.write_label_chunk(
-            video_id, config.label_version, chunk.chunk_index, rows, model_files, outcome.as_chunk_meta(chunk)
+        shard_uri = store.write_unit_labels(
+            video_id, config.label_version, unit.index, rows, model_files, outcome.as_unit_meta(unit)
         )
     return replace(outcome, shard_uri=shard_uri)
 
 
-def _check_scratch(frame_bytes: int, chunk: Chunk, units_at_once: int = 1) -> None:
+def _check_scratch(frame_bytes: int, unit: WorkUnit, units_at_once: int = 1) -> None:
     """Refuse a unit whose scratch (frames + COLMAP database) cannot fit, before SfM starts:
     COLMAP on a full disk fails deep inside, far from the reason (SQLite's SIGBUS kills the
     process). Units started together all see the disk still empty, so each counts them all."""
     import shutil
 
     folder = tempfile.gettempdir()
-    needed = (frame_bytes + SFM_SCRATCH_BYTES_PER_FRAME * (chunk.stop - chunk.start)) * units_at_once
+    needed = (frame_bytes + SFM_SCRATCH_BYTES_PER_FRAME * (unit.stop - unit.start)) * units_at_once
     free = shutil.disk_usage(folder).free
     if free < needed:
         beside = f" with {units_at_once} units side by side" if units_at_once > 1 else ""
         fewer = ", or label fewer units at once: --workers" if units_at_once > 1 else ""
         raise StorageFull(
-            f"no space left for scratch in {folder}: unit {chunk.chunk_index} "
-            f"(frames {chunk.start}-{chunk.stop - 1}) needs about {needed:,} bytes{beside}, "
+            f"no space left for scratch in {folder}: unit {unit.index} "
+            f"(frames {unit.start}-{unit.stop - 1}) needs about {needed:,} bytes{beside}, "
             f"{free:,} free (set TMPDIR to a larger disk{fewer})"
         )
 
@@ -309,20 +259,20 @@ def commit_video_labels(
     store_uri: str,
     ingest: IngestResult,
     config: LabelConfig,
-    outcomes: list[ChunkOutcome],
+    outcomes: list[UnitOutcome],
     seconds: float = 0.0,
 ) -> VideoSummary:
-    """Commit all chunk shards of a video as one label version, with its QC summary."""
+    """Commit all unit shards of a video as one label version, with its QC summary."""
     from storage import open_store
 
     store = open_store(store_uri)
     counts: Counter = Counter()
     heights: dict[str, float | None] = {}
     notes: list[str] = []
-    for outcome in sorted(outcomes, key=lambda item: item.chunk_index):
+    for outcome in sorted(outcomes, key=lambda item: item.unit_index):
         counts.update(outcome.counts)
         heights.update(outcome.camera_heights)
-        notes.extend(f"chunk {outcome.chunk_index}: {note}" for note in outcome.notes)
+        notes.extend(f"unit {outcome.unit_index}: {note}" for note in outcome.notes)
     summary = summarize(dict(counts), heights, notes) | {
         "camera_models": sorted({outcome.camera_model for outcome in outcomes}),
         "source_uri": ingest.source_uri,
@@ -375,26 +325,26 @@ def label_units(
     progress: Progress = no_progress,
     workers: int = UNIT_WORKERS,
     reuse_staged: bool = True,
-) -> list[ChunkOutcome]:
+) -> list[UnitOutcome]:
     """Label every work unit of an ingested video, up to `workers` at once (in threads: COLMAP
     runs outside the GIL), each with its share of `config.sfm.num_threads`.
 
     After a failure no further unit starts; those already running finish and stay staged in
-    the store, so a re-run reuses them. Outcomes come in chunk order."""
-    lanes = max(1, min(workers, len(ingest.chunks)))
+    the store, so a re-run reuses them. Outcomes come in unit order."""
+    lanes = max(1, min(workers, len(ingest.units)))
     threads = unit_threads(config.sfm.num_threads, lanes)
     unit_config = replace(config, sfm=replace(config.sfm, num_threads=threads))
 
     failed = threading.Event()
 
-    def label_one(chunk: Chunk) -> ChunkOutcome | None:
+    def label_one(unit: WorkUnit) -> UnitOutcome | None:
         if failed.is_set():
             return None  # a unit failed (or the run was interrupted): start no more work
         try:
-            return label_video_chunk(
+            return label_unit(
                 store_uri,
                 ingest.video_id,
-                chunk,
+                unit,
                 ingest.num_frames,
                 unit_config,
                 progress,
@@ -406,16 +356,16 @@ def label_units(
             raise
 
     if lanes == 1:
-        return [label_one(chunk) for chunk in ingest.chunks]  # a failure raises before the next
+        return [label_one(unit) for unit in ingest.units]  # a failure raises before the next
     logger.info(
         "%s: %d units, %d at once, %d COLMAP thread(s) each",
         ingest.video_id,
-        len(ingest.chunks),
+        len(ingest.units),
         lanes,
         threads,
     )
     pool = ThreadPoolExecutor(lanes, thread_name_prefix="ghost-unit")
-    futures = [pool.submit(label_one, chunk) for chunk in ingest.chunks]
+    futures = [pool.submit(label_one, unit) for unit in ingest.units]
     try:
         for future in as_completed(futures):
             future.result()  # the first failure, as soon as it happens
@@ -434,7 +384,7 @@ def label_video(
     progress: Progress = no_progress,
     workers: int = UNIT_WORKERS,
 ) -> VideoSummary:
-    """Ingest, label the chunks (`workers` at once), and commit: the CLI's path through one video."""
+    """Ingest, label the units (`workers` at once), and commit: the CLI's path through one video."""
     started = time.perf_counter()
     ingest = ingest_video(source_uri, store_uri, config.frames, progress)
     done = existing_summary(store_uri, ingest, config)

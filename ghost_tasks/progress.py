@@ -14,7 +14,7 @@ class Stage(enum.Enum):
     """The stages a video goes through, in order; the value is how they are shown."""
 
     FRAMES = "frames"  # ingest: decode, sample, resize, store (counts frames)
-    KEYFRAMES = "keyframes"  # fold near-identical frames of a stop (labeling.label_chunk)
+    KEYFRAMES = "keyframes"  # fold near-identical frames of a stop (labeling.label_unit)
     SFM = "sfm"  # SfM starts; its own stages follow
     EXTRACT = "extract"  # SIFT per keyframe (counts frames)
     MATCH = "match"  # sequential matching (counts image pairs)
@@ -38,7 +38,7 @@ class ProgressEvent:
     stage: Stage
     done: int  # units done so far (0 when a stage starts)
     total: int  # units in the stage (1 for a stage that only reports its start)
-    detail: str = ""  # the work unit the stage runs on, e.g. "chunk 3"; "" for the whole video
+    detail: str = ""  # the work unit the stage runs on, e.g. "unit 3"; "" for the whole video
 
     @property
     def fraction(self) -> float:

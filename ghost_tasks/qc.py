@@ -30,7 +30,7 @@ class FrameEvidence:
 
 
 # The rules that look at a frame's window (`_implausible`): a frame they null could be labeled by
-# a mapping that is not bent, so labeling maps such a unit again (labeling._map_again_if_implausible).
+# a mapping that is not bent, so labeling maps such a unit again (sfm.remap_while_bent).
 WINDOW_RULES = ("off_axis", "near_end", "turn_radius", "heading", "window_heights")
 
 

@@ -18,7 +18,6 @@ from typing import Any
 
 from ghost_tasks.config import (
     CAMERA_MODEL_CHOICES,
-    IMAGE_FORMATS,
     MAPPERS,
     SFM_DEVICES,
     LabelConfig,
@@ -26,14 +25,24 @@ from ghost_tasks.config import (
     parse_size,
 )
 from ghost_tasks.errors import GhostError
+from storage.names import IMAGE_FORMATS
 
 # Work units labeled side by side on one machine (`ghost label --workers`, the flows'
-# `max_workers`), each with its share of the cores. One unit keeps two COLMAP threads busy only
-# part of the time (1.65 cores): a 1200-frame synthetic clip's four units took 0.282 s per frame in turn at
-# two threads, 0.243 s two at a time at one thread each (2 cores; benchmarks/label_scaling.py
-# --workers 1 / 2, docs/labeling.md "Units side by side"). Each running unit holds its own
-# memory: peak RSS 1024 vs 838 MiB there.
+# `workers`), each with its share of the cores. One unit keeps two COLMAP threads busy only
+# part of the time, so two units at one thread each labeled ~15 % faster than one at two, at
+# ~20 % more peak memory, each running unit holding its own (benchmarks/label_scaling.py;
+# docs/labeling.md, "Units side by side").
 UNIT_WORKERS = 2
+
+
+WORKERS_HELP = "work units labeled side by side, sharing the threads"
+
+
+def check_workers(workers: int) -> int:
+    """The one rule for `ghost label --workers` and the flows' `execution.workers`."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise GhostError(f"workers must be an int of at least 1, got {workers!r}")
+    return workers
 
 
 def unit_threads(threads: int | None, workers: int) -> int:
@@ -98,8 +107,8 @@ LABEL_SETTINGS: tuple[LabelSetting, ...] = (
         "source_fps", "frames.source_fps", float, "frame rate of image folders (they carry no timing)"
     ),
     LabelSetting(
-        "chunk_frames",
-        "frames.chunk_frames",
+        "unit_frames",
+        "frames.unit_frames",
         int,
         "frames each SfM work unit labels (docs/labeling.md, 'Work units')",
     ),
@@ -133,7 +142,7 @@ LABEL_SETTINGS: tuple[LabelSetting, ...] = (
         "sfm.num_threads",
         int,
         "SIFT extraction threads (default: all cores), shared by the work units labeled side by "
-        "side (ghost label --workers; the flows' max_workers); matching and mapping run on one, "
+        "side (ghost label --workers; the flows' execution.workers); matching and mapping run on one, "
         "the count at which COLMAP is repeatable",
     ),
 )
@@ -165,11 +174,13 @@ def label_config(values: Mapping[str, Any] | None = None) -> LabelConfig:
         changes.setdefault(section, {})[name] = setting.to_config(value) if setting.to_config else value
     # Units overlap by at least the mask horizon, so their last owned frames keep their future.
     horizon_frames = int(round(config.masks.horizon_seconds * user["fps"]))
-    changes["frames"]["chunk_overlap"] = max(config.frames.chunk_overlap, horizon_frames)
-    return replace(
+    changes["frames"]["unit_overlap"] = max(config.frames.unit_overlap, horizon_frames)
+    chosen = replace(
         config,
         **{section: replace(getattr(config, section), **fields) for section, fields in changes.items()},
     )
+    chosen.sfm.check()
+    return chosen
 
 
 def _checked(setting: LabelSetting, value: Any) -> Any:
@@ -191,24 +202,10 @@ def _check_together(user: dict[str, Any], config: LabelConfig) -> None:
         raise GhostError("--fps and --source-fps must be positive")
     # Shorter units would map more overlap than they label; the horizon is 5 s at the user's fps.
     horizon_frames = int(round(config.masks.horizon_seconds * user["fps"]))
-    if user["chunk_frames"] < horizon_frames:
+    if user["unit_frames"] < horizon_frames:
         raise GhostError(
-            f"--chunk-frames must be at least {horizon_frames} (the mask horizon: "
+            f"--unit-frames must be at least {horizon_frames} (the mask horizon: "
             f"{config.masks.horizon_seconds:g} s at {user['fps']:g} fps)"
         )
     if user["threads"] is not None and user["threads"] < 1:
         raise GhostError(f"--threads must be at least 1, got {user['threads']}")
-    if user["intrinsics"] is None:
-        return
-    model = user["camera_model"]
-    if model == "auto":
-        raise GhostError(
-            "--intrinsics needs --camera-model, e.g. --camera-model PINHOLE --intrinsics fx,fy,cx,cy"
-        )
-    from ghost_tasks.camera import MODEL_PARAMS
-
-    count, names = len(_parse_intrinsics(user["intrinsics"])), MODEL_PARAMS[model]
-    if count != len(names):
-        raise GhostError(
-            f"--camera-model {model} takes {len(names)} parameters ({','.join(names)}), got {count}"
-        )

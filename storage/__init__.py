@@ -22,6 +22,7 @@ _EXPORTS = {
     "check_video_id": "storage.names",
     "video_id_from_digest": "storage.names",
     "ShardConfig": "storage.shards",
+    "torch_dataset": "storage.dataset",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -136,3 +136,14 @@ class LabelledFrames(torch.utils.data.Dataset):
             mask = np.where(_decode(mask_png, cv2.IMREAD_GRAYSCALE) > 0, 255, 0).astype(np.uint8)
         meta = {**ref.__dict__, "label_version": self.version}
         return image, mask, meta
+
+
+def torch_dataset(
+    store: Store,
+    version: str | None = None,
+    videos: Iterable[str] | None = None,
+    statuses: Iterable[str] | None = ("ok",),
+    skip_damaged: bool = False,
+) -> LabelledFrames:
+    """Map-style torch Dataset of (RGB uint8 HxWx3, mask uint8 HxW 0/255, meta) of `store`."""
+    return LabelledFrames.from_store(store, store.resolve_version(version), videos, statuses, skip_damaged)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import posixpath
 import re
 import unicodedata
+from collections.abc import Mapping
+from typing import Any
 
 from storage.errors import InputError
 
@@ -27,8 +29,8 @@ def resolve_store_uri(uri: str | None = None) -> str:
     `file://` URI, other URIs stay as given.
 
     Resolved once at the edge (CLI flags, flow parameters), so every task, worker and log line
-    names the same store whatever its working directory (issue 9: `./data/store` in two clones
-    was one cache key for two stores).
+    names the same store whatever its working directory (`./data/store` in two clones must
+    not be one cache key for two stores).
     """
     import os
 
@@ -42,10 +44,10 @@ def resolve_store_uri(uri: str | None = None) -> str:
     return "file://" + os.path.abspath(os.path.expanduser(path))
 
 
-# A writer stages chunks for as long as labelling a video takes (hours for long videos);
+# A writer stages shards for as long as labelling a video takes (hours for long videos);
 # gc leaves younger unreferenced shards alone so it never deletes a live writer's work.
 GC_GRACE_S = 86400.0
-SCHEMA_VERSION = 1  # bump when a shard or manifest field changes meaning (docs/store.md)
+SCHEMA_VERSION = 2  # bump when a shard or manifest field changes meaning (docs/store.md: history)
 STORE_MARKER = "ghost-store.json"
 TEMP_TAG = ".tmp-"  # temp files are "<final name>.tmp-<pid>-<random>", removed by gc
 
@@ -54,12 +56,27 @@ LABEL_VERSION_RE = re.compile(r"[0-9a-z-]{1,64}")
 MODEL_NAME_RE = re.compile(r"[A-Za-z0-9_-]{1,64}")
 MODEL_FILE_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,63}")
 SHA256_RE = re.compile(r"[0-9a-f]{64}")
-SHARD_NAME_RE = re.compile(r"(?P<chunk>[0-9]{6})-(?P<digest>[0-9a-f]{32})\.parquet")
+SHARD_NAME_RE = re.compile(r"(?P<index>[0-9]{6})-(?P<digest>[0-9a-f]{32})\.parquet")
 
 SLUG_MAX = 40
 DIGEST_CHARS_IN_ID = 16  # 64 bits: collisions need ~4e9 videos
 SHARD_DIGEST_CHARS = 32  # truncated sha256 in shard names: the shard's checksum
-MAX_CHUNK_INDEX = 999_999
+MAX_INDEX = 999_999
+
+
+IMAGE_FORMATS = ("jpeg", "png")  # how the store keeps frames (`Store.write_frame_shard`)
+
+
+def video_id_of(content_sha256: str, sampling: Mapping[str, Any], name_hint: str) -> str:
+    """A video's id: its content and the settings it was sampled with (other fps or size is
+    another video), so the same file ingested the same way is found again."""
+    import hashlib
+    import json
+
+    settings = json.dumps(dict(sampling), sort_keys=True)
+    return video_id_from_digest(
+        hashlib.sha256(f"{content_sha256}:{settings}".encode()).hexdigest(), name_hint
+    )
 
 
 def video_id_from_digest(sha256_hex: str, name_hint: str) -> str:
@@ -99,32 +116,33 @@ def check_label_version(version: str) -> str:
     return _matching(version, LABEL_VERSION_RE, "label version", "[0-9a-z-]{1,64}")
 
 
-def check_chunk_index(chunk_index: int) -> int:
-    if isinstance(chunk_index, bool) or not isinstance(chunk_index, int):
-        raise InputError(f"chunk index must be an int, got {chunk_index!r}")
-    if not 0 <= chunk_index <= MAX_CHUNK_INDEX:
-        raise InputError(f"chunk index {chunk_index} out of range [0, {MAX_CHUNK_INDEX}]")
-    return chunk_index
+def check_index(index: int, what: str = "shard index") -> int:
+    """A frame shard's or work unit's number within its video (storage.schema)."""
+    if isinstance(index, bool) or not isinstance(index, int):
+        raise InputError(f"{what} must be an int, got {index!r}")
+    if not 0 <= index <= MAX_INDEX:
+        raise InputError(f"{what} {index} out of range [0, {MAX_INDEX}]")
+    return index
 
 
 def check_model_name(name: str) -> str:
     return _matching(name, MODEL_NAME_RE, "model name", "[A-Za-z0-9_-]{1,64}")
 
 
-def model_name(chunk_index: int, model_id: int) -> str:
-    """A stored SfM model's name: unique per video, since each chunk numbers its models from 0."""
+def model_name(unit_index: int, model_id: int) -> str:
+    """A stored SfM model's name: unique per video, since each work unit numbers its models from 0."""
     if isinstance(model_id, bool) or not isinstance(model_id, int) or model_id < 0:
         raise InputError(f"invalid model id {model_id!r}: expected an int >= 0")
-    return check_model_name(f"{check_chunk_index(chunk_index)}-{model_id}")
+    return check_model_name(f"{check_index(unit_index, 'unit index')}-{model_id}")
 
 
 def check_model_file(name: str) -> str:
     return _matching(name, MODEL_FILE_RE, "model file name")
 
 
-def shard_name(chunk_index: int, digest: str) -> str:
+def shard_name(index: int, digest: str) -> str:
     """Content-addressed: the name carries the shard's checksum, so a rewrite is idempotent."""
-    return f"{chunk_index:06d}-{digest[:SHARD_DIGEST_CHARS]}.parquet"
+    return f"{index:06d}-{digest[:SHARD_DIGEST_CHARS]}.parquet"
 
 
 def is_temp_name(path: str) -> bool:

@@ -19,10 +19,19 @@ if TYPE_CHECKING:
 # The Hugging Face `datasets` Image struct: PNG/JPEG bytes and a relative file name.
 IMAGE_TYPE = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
 
+# A video is stored in two kinds of numbered shards; each number has its own name:
+#   shard_index  a frame shard's place in its video (ShardConfig.frames_per_shard frames each)
+#   unit_index   an SfM work unit's place in its video (FramesConfig.unit_frames owned frames);
+#                each unit writes one label shard and one model shard
+SHARD_INDEX = "shard_index"
+UNIT_INDEX = "unit_index"
+INDEX_OF_KIND = {"frames": SHARD_INDEX, "labels": UNIT_INDEX, "models": UNIT_INDEX}
+LEGACY_INDEX = "chunk_index"  # schema 1's one name for both; readers rename it (`upgrade_index`)
+
 FRAME_SCHEMA = pa.schema(
     [
         ("video_id", pa.string()),
-        ("chunk_index", pa.int32()),
+        (SHARD_INDEX, pa.int32()),
         ("frame_index", pa.int64()),
         ("timestamp_s", pa.float64()),
         ("image", IMAGE_TYPE),
@@ -32,7 +41,7 @@ FRAME_SCHEMA = pa.schema(
 MODEL_SCHEMA = pa.schema(
     [
         ("video_id", pa.string()),
-        ("chunk_index", pa.int32()),
+        (UNIT_INDEX, pa.int32()),
         ("model_name", pa.string()),
         ("filename", pa.string()),
         ("data", pa.binary()),
@@ -47,7 +56,7 @@ MODEL_SCHEMA = pa.schema(
 #   extra  a JSON object of per-frame details (e.g. KEYFRAME)
 LABEL_COLUMNS: tuple[tuple[str, pa.DataType, str], ...] = (
     ("video_id", pa.string(), "shard"),
-    ("chunk_index", pa.int32(), "shard"),
+    (UNIT_INDEX, pa.int32(), "shard"),
     ("frame_index", pa.int64(), "index"),
     ("timestamp_s", pa.float64(), "index"),
     ("status", pa.string(), "index"),
@@ -83,6 +92,15 @@ LABELS_TABLE_SCHEMA = pa.schema(
     ]
 )
 
+
+def upgrade_index(record: dict, kind: str) -> dict:
+    """A schema-1 footer header or manifest entry with its index under this schema's name."""
+    if LEGACY_INDEX in record and INDEX_OF_KIND[kind] not in record:
+        record = dict(record)
+        record[INDEX_OF_KIND[kind]] = record.pop(LEGACY_INDEX)
+    return record
+
+
 KEYFRAME = "keyframe"  # `extra` key: the frame whose SfM pose this frame shares
 
 # The status column's values: what the labeling QC says of a frame (meanings in ghost_tasks/qc.py).
@@ -102,7 +120,7 @@ def label_yield(counts: Mapping[str, int]) -> float:
 
 @dataclass(frozen=True)
 class LabelRow:
-    """One frame's label as `Store.write_label_chunk` takes it; storage encodes the mask."""
+    """One frame's label as `Store.write_unit_labels` takes it; storage encodes the mask."""
 
     frame_index: int
     timestamp_s: float

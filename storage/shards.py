@@ -22,6 +22,7 @@ import pyarrow.parquet as pq
 
 from storage.errors import InputError
 from storage.names import (
+    IMAGE_FORMATS,
     SCHEMA_VERSION,
     SHARD_DIGEST_CHARS,
     SHARD_NAME_RE,
@@ -33,12 +34,16 @@ from storage.schema import (
     FRAME_SCHEMA,
     HAS_MASK,
     IMAGE_TYPE,
+    INDEX_OF_KIND,
     LABEL_INDEX_COLUMNS,
     LABEL_SCHEMA,
     LABEL_STATISTICS_COLUMNS,
     MASK_COLUMN,
     MODEL_SCHEMA,
+    SHARD_INDEX,
+    UNIT_INDEX,
     LabelRow,
+    upgrade_index,
 )
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -52,11 +57,13 @@ HASH_BLOCK = 1 << 22  # bytes read at a time when checking a shard's checksum
 
 @dataclass(frozen=True)
 class ShardConfig:
-    # One row per row group: a random read then fetches one sample, not 32 (issue 3 caps
-    # row groups at 32 rows; benchmarks/store_read.py measures the read amplification).
+    # One row per row group: a random read then fetches one sample, not a row group of them
+    # (benchmarks/store_read.py measures the read amplification; docs/store.md, "Random-access cost").
     row_group_rows: int = 1
     # PNG bytes do not compress further; uncompressed pages also keep the reads exact.
     compression: str = "none"
+    # Frames per frame shard: bounds the writer's memory independently of the SfM work unit.
+    frames_per_shard: int = 500
 
 
 def _hf_features(schema: pa.Schema) -> bytes:
@@ -96,8 +103,8 @@ def _encode(
         compression=config.compression,
         write_statistics=stats_columns,  # never statistics over image bytes (they embed min/max)
         # A CRC per page: a flipped byte inside an image fails its read, naming the shard,
-        # instead of decoding as a silently wrong frame (issue 11; uncompressed pages have
-        # no other integrity check). Readers verify it (Store._parquet).
+        # instead of decoding as a silently wrong frame (uncompressed pages have no other
+        # integrity check). Readers verify it (Store._parquet).
         write_page_checksum=True,
     )
     data = sink.getvalue()
@@ -128,6 +135,23 @@ def _frame_image(data: Any, what: str) -> tuple[bytes, str]:
     if suffix is None:
         raise InputError(f"{what} is not JPEG or PNG bytes")
     return bytes(data), suffix
+
+
+def encode_image(image: Any, image_format: str, jpeg_quality: int, what: str) -> bytes:
+    """A BGR frame as the store keeps it: JPEG at `jpeg_quality` or PNG (`IMAGE_FORMATS`)."""
+    import cv2
+
+    if image_format == "jpeg":
+        ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+    elif image_format == "png":
+        ok, encoded = cv2.imencode(".png", image)
+    else:
+        raise InputError(f"frame format must be one of {', '.join(IMAGE_FORMATS)}, got {image_format!r}")
+    if not ok:
+        raise InputError(
+            f"{what}: a {image.shape[1]}x{image.shape[0]} frame could not be encoded as {image_format}"
+        )
+    return encoded.tobytes()
 
 
 def encode_mask(mask: Any, what: str) -> bytes:
@@ -171,10 +195,10 @@ def _check_frame_index(value: Any, what: str) -> int:
 
 
 def encode_frames(
-    video_id: str, chunk_index: int, rows: Iterable[Mapping], config: ShardConfig
+    video_id: str, shard_index: int, rows: Iterable[Mapping], config: ShardConfig
 ) -> EncodedShard:
     """Rows hold `image`: the frame encoded as JPEG or PNG (the ingest's FramesConfig decides)."""
-    what = f"frames of {video_id} chunk {chunk_index}"
+    what = f"frames of {video_id} shard {shard_index}"
     clean = []
     for row in rows:
         index = _frame_index(row, what)
@@ -191,7 +215,7 @@ def encode_frames(
     table = pa.Table.from_pydict(
         {
             "video_id": [video_id] * count,
-            "chunk_index": [chunk_index] * count,
+            SHARD_INDEX: [shard_index] * count,
             "frame_index": [row["frame_index"] for row in clean],
             "timestamp_s": [row["timestamp_s"] for row in clean],
             "image": [row["image"] for row in clean],
@@ -199,8 +223,8 @@ def encode_frames(
         schema=FRAME_SCHEMA,
     )
     index = {"frame_index": table["frame_index"].to_pylist(), "timestamp_s": table["timestamp_s"].to_pylist()}
-    header = {"kind": "frames", "video_id": video_id, "chunk_index": chunk_index}
-    return _encode(table, header, index, ["video_id", "chunk_index", "frame_index", "timestamp_s"], config)
+    header = {"kind": "frames", "video_id": video_id, SHARD_INDEX: shard_index}
+    return _encode(table, header, index, ["video_id", SHARD_INDEX, "frame_index", "timestamp_s"], config)
 
 
 def _optional(value: Any, cast, what: str):
@@ -218,17 +242,17 @@ def _optional(value: Any, cast, what: str):
 def encode_labels(
     video_id: str,
     version: str,
-    chunk_index: int,
+    unit_index: int,
     rows: Iterable[LabelRow],
     models: dict | None,
     config: ShardConfig,
-    chunk: Mapping | None = None,
+    unit: Mapping | None = None,
 ) -> EncodedShard:
     """`models` is {"path": models shard name, "names": [...]} or None; recorded in the header.
 
-    `chunk` (JSON) describes the work unit that wrote the shard (its bounds and outcome), so a
+    `unit` (JSON) describes the work unit that wrote the shard (its bounds and outcome), so a
     re-run can find and reuse a staged shard from the store alone."""
-    what = f"labels {version} of {video_id} chunk {chunk_index}"
+    what = f"labels {version} of {video_id} unit {unit_index}"
     clean = []
     for row in rows:
         if not isinstance(row, LabelRow):
@@ -261,7 +285,7 @@ def encode_labels(
         raise InputError(f"{what}: every row needs a status")
     columns = {name: [row[name] for row in clean] for name in LABEL_SCHEMA.names if name in clean[0]}
     columns["video_id"] = [video_id] * len(clean)
-    columns["chunk_index"] = [chunk_index] * len(clean)
+    columns[UNIT_INDEX] = [unit_index] * len(clean)
     table = pa.Table.from_pydict({name: columns[name] for name in LABEL_SCHEMA.names}, schema=LABEL_SCHEMA)
     index: dict[str, list] = {name: columns[name] for name in LABEL_INDEX_COLUMNS}
     index[HAS_MASK] = [row[MASK_COLUMN] is not None for row in clean]
@@ -269,15 +293,15 @@ def encode_labels(
         "kind": "labels",
         "video_id": video_id,
         "label_version": version,
-        "chunk_index": chunk_index,
+        UNIT_INDEX: unit_index,
         "models": models,
-        "chunk": dict(chunk) if chunk else None,
+        "unit": dict(unit) if unit else None,
     }
     return _encode(table, header, index, list(LABEL_STATISTICS_COLUMNS), config)
 
 
 def encode_models(
-    video_id: str, chunk_index: int, model_files: Mapping[str, Mapping[str, bytes]]
+    video_id: str, unit_index: int, model_files: Mapping[str, Mapping[str, bytes]]
 ) -> EncodedShard:
     rows = []
     for model_name, files in sorted(model_files.items()):
@@ -289,7 +313,7 @@ def encode_models(
     table = pa.Table.from_pydict(
         {
             "video_id": [video_id] * len(rows),
-            "chunk_index": [chunk_index] * len(rows),
+            UNIT_INDEX: [unit_index] * len(rows),
             "model_name": [row[0] for row in rows],
             "filename": [row[1] for row in rows],
             "data": [row[2] for row in rows],
@@ -297,13 +321,13 @@ def encode_models(
         schema=MODEL_SCHEMA,
     )
     index = {"model_name": sorted({row[0] for row in rows})}
-    header = {"kind": "models", "video_id": video_id, "chunk_index": chunk_index}
+    header = {"kind": "models", "video_id": video_id, UNIT_INDEX: unit_index}
     # Models are read whole, so default row groups; no statistics over the binary column.
     return _encode(
         table,
         header,
         index,
-        ["video_id", "chunk_index", "model_name", "filename"],
+        ["video_id", UNIT_INDEX, "model_name", "filename"],
         ShardConfig(row_group_rows=1 << 16),
     )
 
@@ -311,7 +335,7 @@ def encode_models(
 def check_shard(backend, rel: str, expected_bytes: int | None, expected_rows: int | None) -> list[str]:
     """Problems of one shard in `backend`: missing, size, checksum (from its name), rows, decoding.
 
-    Streams the file (shards of long chunks can be gigabytes): one pass to hash, then one row
+    Streams the file (shards of long work units can be gigabytes): one pass to hash, then one row
     group at a time to decode.
     """
     uri = backend.uri_of(rel)
@@ -364,5 +388,9 @@ def read_footer(parquet_file: pq.ParquetFile, what: str) -> ShardFooter:
         raise InputError(
             f"{what}: schema version {header['schema_version']} is newer than this ghost ({SCHEMA_VERSION})"
         )
+    if header.get("kind") in INDEX_OF_KIND:
+        header = upgrade_index(header, header["kind"])
+        if "chunk" in header and "unit" not in header:  # schema 1's name of the unit description
+            header["unit"] = header.pop("chunk")
     first_group = metadata.row_group(0).num_rows if metadata.num_row_groups else 1
     return ShardFooter(header, index, metadata.num_rows, max(1, first_group))

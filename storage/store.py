@@ -1,7 +1,7 @@
 """The shard store: frames and versioned labels as Parquet shards, committed by manifests.
 
-Writes happen in two steps. `write_*_chunk` puts a content-addressed shard that nothing
-references yet (invisible to readers); `commit_*` reads the shards' footers and creates the
+Writes happen in two steps. `write_frame_shard` / `write_unit_labels` put a content-addressed
+shard that nothing references yet (invisible to readers); `commit_*` reads the shards' footers and creates the
 video's manifest once (`Backend.put_once`). Readers only follow manifests, so they see a
 video whole or not at all; a crash leaves unreferenced shards and temp files for `gc`.
 """
@@ -31,7 +31,7 @@ from storage.names import (
     SHARD_NAME_RE,
     STORE_MARKER,
     Layout,
-    check_chunk_index,
+    check_index,
     check_label_version,
     check_video_id,
     is_temp_name,
@@ -41,17 +41,22 @@ from storage.names import (
 )
 from storage.schema import (
     HAS_MASK,
+    INDEX_OF_KIND,
     LABEL_INDEX_COLUMNS,
     LABEL_ROW_COLUMNS,
     LABELS_TABLE_SCHEMA,
     MASK_COLUMN,
+    SHARD_INDEX,
+    UNIT_INDEX,
     LabelRow,
+    upgrade_index,
 )
 from storage.shards import (
     ShardConfig,
     ShardFooter,
     check_shard,
     encode_frames,
+    encode_image,
     encode_labels,
     encode_models,
     image_suffix,
@@ -61,7 +66,7 @@ from storage.shards import (
 logger = logging.getLogger(__name__)
 
 OPEN_READERS = 64
-# A shard is encoded in memory before it is stored; past this size, callers should split chunks.
+# A shard is encoded in memory before it is stored; past this size, callers should write smaller shards.
 LARGE_SHARD_BYTES = 1 << 31  # parquet footers kept per process; a footer is ~1 KB per row
 
 
@@ -184,6 +189,8 @@ class Store:
                 f"manifest {rel} has schema {manifest['schema_version']}; this ghost reads <= "
                 f"{SCHEMA_VERSION}"
             )
+        if manifest.get("kind") in INDEX_OF_KIND and "shards" in manifest:
+            manifest["shards"] = [upgrade_index(entry, manifest["kind"]) for entry in manifest["shards"]]
         self._manifests[rel] = manifest
         return manifest
 
@@ -240,19 +247,19 @@ class Store:
             or posixpath.dirname(rel) != expected_dir
             or not SHARD_NAME_RE.fullmatch(posixpath.basename(rel))
         ):
-            raise InputError(f"chunk {uri} is not a staged shard of {expected_dir} in store {self.uri}")
+            raise InputError(f"{uri} is not a staged shard of {expected_dir} in store {self.uri}")
         return rel
 
     def _footer(self, rel: str) -> ShardFooter:
         with self._lock:
             return read_footer(self._parquet(rel), self.backend.uri_of(rel))
 
-    def _put_shard(self, directory: str, chunk_index: int, encoded) -> str:
-        rel = f"{directory}/{shard_name(chunk_index, encoded.digest)}"
+    def _put_shard(self, directory: str, index: int, encoded) -> str:
+        rel = f"{directory}/{shard_name(index, encoded.digest)}"
         self._ensure_marker()
         if len(encoded.data) > LARGE_SHARD_BYTES:
             logger.warning(
-                "shard %s is %.1f GiB: write fewer frames per chunk to bound writer memory",
+                "shard %s is %.1f GiB: write fewer frames per shard to bound writer memory",
                 rel,
                 len(encoded.data) / 2**30,
             )
@@ -263,9 +270,10 @@ class Store:
         return rel
 
     def _shard_entry(self, rel: str, footer: ShardFooter) -> dict:
+        index_name = INDEX_OF_KIND[footer.header["kind"]]
         return {
             "path": rel,
-            "chunk_index": int(footer.header["chunk_index"]),
+            index_name: int(footer.header[index_name]),
             "bytes": self.backend.size(rel),
             "num_rows": footer.num_rows,
             "row_group_rows": footer.row_group_rows,
@@ -282,16 +290,16 @@ class Store:
         return self.backend.uri_of(manifest_rel)
 
     @staticmethod
-    def _check_unique_frames(entries: list[dict], what: str) -> int:
+    def _check_unique_frames(entries: list[dict], index_name: str, what: str) -> int:
         seen: dict[int, int] = {}
         for entry in entries:
             for frame_index in entry["frame_index"]:
                 if frame_index in seen:
                     raise InputError(
-                        f"{what}: frame {frame_index} in chunks {seen[frame_index]} and "
-                        f"{entry['chunk_index']}"
+                        f"{what}: frame {frame_index} in {index_name.removesuffix('_index')}s "
+                        f"{seen[frame_index]} and {entry[index_name]}"
                     )
-                seen[frame_index] = entry["chunk_index"]
+                seen[frame_index] = entry[index_name]
         return len(seen)
 
     def _read_footers(self, rels: list[str]) -> list[ShardFooter]:
@@ -308,32 +316,39 @@ class Store:
         rel = Layout.frames_manifest(video_id)
         return rel in self._manifests or self.backend.exists(rel)
 
-    def write_frame_chunk(self, video_id: str, chunk_index: int, rows: Iterable[Mapping]) -> str:
-        """Stage one chunk's frames (invisible until `commit_frames`); returns the shard's uri."""
-        check_video_id(video_id)
-        check_chunk_index(chunk_index)
-        encoded = encode_frames(video_id, chunk_index, rows, self.config)
-        return self.backend.uri_of(self._put_shard(Layout.frames_dir(video_id), chunk_index, encoded))
+    def write_frame_shard(self, video_id: str, shard_index: int, rows: Iterable[Mapping]) -> str:
+        """Stage one shard of frames (invisible until `commit_frames`); returns the shard's uri.
 
-    def commit_frames(self, video_id: str, meta: Mapping[str, Any], chunk_uris: list[str]) -> str:
+        A row's `image` holds JPEG or PNG bytes; `frame_writer` encodes arrays into them."""
+        check_video_id(video_id)
+        check_index(shard_index)
+        encoded = encode_frames(video_id, shard_index, rows, self.config)
+        return self.backend.uri_of(self._put_shard(Layout.frames_dir(video_id), shard_index, encoded))
+
+    def frame_writer(self, video_id: str, image_format: str = "jpeg", jpeg_quality: int = 95) -> FrameWriter:
+        """Stages a video's frames as they come: encoded one by one, a shard every
+        `ShardConfig.frames_per_shard` frames, so a writer holds one shard's bytes at most."""
+        return FrameWriter(self, check_video_id(video_id), image_format, jpeg_quality)
+
+    def commit_frames(self, video_id: str, meta: Mapping[str, Any], shard_uris: list[str]) -> str:
         """Publish the video's frames atomically; a no-op when they are already committed."""
         manifest_rel = Layout.frames_manifest(video_id)
-        if not chunk_uris:
-            raise InputError(f"commit of frames for {video_id}: no chunks")
-        rels = sorted({self._staged_shard(uri, Layout.frames_dir(video_id)) for uri in chunk_uris})
+        if not shard_uris:
+            raise InputError(f"commit of frames for {video_id}: no shards")
+        rels = sorted({self._staged_shard(uri, Layout.frames_dir(video_id)) for uri in shard_uris})
         entries = []
         for rel, footer in zip(rels, self._read_footers(rels)):
             if footer.header.get("kind") != "frames" or footer.header.get("video_id") != video_id:
                 raise InputError(f"shard {rel} does not hold frames of {video_id}")
             entries.append(self._shard_entry(rel, footer))
-        entries.sort(key=lambda entry: (entry["chunk_index"], entry["frame_index"][0]))
+        entries.sort(key=lambda entry: (entry[SHARD_INDEX], entry["frame_index"][0]))
         manifest = {
             "schema_version": SCHEMA_VERSION,
             "kind": "frames",
             "video_id": video_id,
             "created_at": _now(),
             "meta": dict(meta),
-            "num_frames": self._check_unique_frames(entries, f"frames of {video_id}"),
+            "num_frames": self._check_unique_frames(entries, SHARD_INDEX, f"frames of {video_id}"),
             "shards": entries,
         }
         return self._commit(manifest_rel, manifest)
@@ -348,18 +363,18 @@ class Store:
         }
 
     def frames(self, video_id: str) -> pa.Table:
-        """frame_index, timestamp_s, chunk_index of a video's committed frames (no bytes read)."""
+        """frame_index, timestamp_s, shard_index of a video's committed frames (no bytes read)."""
         manifest = self.frames_manifest(video_id)
-        columns: dict[str, list] = {"frame_index": [], "timestamp_s": [], "chunk_index": []}
+        columns: dict[str, list] = {"frame_index": [], "timestamp_s": [], SHARD_INDEX: []}
         for entry in manifest["shards"]:
             columns["frame_index"] += entry["frame_index"]
             columns["timestamp_s"] += entry["timestamp_s"]
-            columns["chunk_index"] += [entry["chunk_index"]] * len(entry["frame_index"])
+            columns[SHARD_INDEX] += [entry[SHARD_INDEX]] * len(entry["frame_index"])
         table = pa.table(
             {
                 "frame_index": pa.array(columns["frame_index"], pa.int64()),
                 "timestamp_s": pa.array(columns["timestamp_s"], pa.float64()),
-                "chunk_index": pa.array(columns["chunk_index"], pa.int32()),
+                SHARD_INDEX: pa.array(columns[SHARD_INDEX], pa.int32()),
             }
         )
         return table.sort_by("frame_index")
@@ -440,43 +455,43 @@ class Store:
         rel = Layout.labels_manifest(video_id, label_version)
         return rel in self._manifests or self.backend.exists(rel)
 
-    def write_label_chunk(
+    def write_unit_labels(
         self,
         video_id: str,
         label_version: str,
-        chunk_index: int,
+        unit_index: int,
         rows: Iterable[LabelRow],
         model_files: Mapping[int, Mapping[str, bytes]] | None = None,
-        chunk_meta: Mapping[str, Any] | None = None,
+        unit_meta: Mapping[str, Any] | None = None,
     ) -> str:
-        """Stage one chunk's labels and its COLMAP model files; returns the label shard's uri.
+        """Stage one work unit's labels and its COLMAP model files; returns the label shard's uri.
 
-        `model_files` maps the chunk's SfM model ids to their files; the store names the
-        models (`names.model_name`). `chunk_meta` (JSON, with the chunk's "bounds") is kept in
-        the shard's footer so that `staged_label_chunk` can hand it back to a re-run."""
+        `model_files` maps the unit's SfM model ids to their files; the store names the
+        models (`names.model_name`). `unit_meta` (JSON, with the unit's "bounds") is kept in
+        the shard's footer so that `staged_unit_labels` can hand it back to a re-run."""
         check_video_id(video_id)
         check_label_version(label_version)
-        check_chunk_index(chunk_index)
+        check_index(unit_index, "unit index")
         models = None
         if model_files:
-            named = {model_name(chunk_index, model_id): files for model_id, files in model_files.items()}
-            encoded_models = encode_models(video_id, chunk_index, named)
+            named = {model_name(unit_index, model_id): files for model_id, files in model_files.items()}
+            encoded_models = encode_models(video_id, unit_index, named)
             models_rel = self._put_shard(
-                Layout.models_dir(video_id, label_version), chunk_index, encoded_models
+                Layout.models_dir(video_id, label_version), unit_index, encoded_models
             )
             models = {"path": models_rel, "names": encoded_models.index["model_name"]}
-        encoded = encode_labels(video_id, label_version, chunk_index, rows, models, self.config, chunk_meta)
+        encoded = encode_labels(video_id, label_version, unit_index, rows, models, self.config, unit_meta)
         return self.backend.uri_of(
-            self._put_shard(Layout.labels_dir(video_id, label_version), chunk_index, encoded)
+            self._put_shard(Layout.labels_dir(video_id, label_version), unit_index, encoded)
         )
 
-    def staged_label_chunk(
-        self, video_id: str, label_version: str, chunk_index: int, bounds: list[int]
+    def staged_unit_labels(
+        self, video_id: str, label_version: str, unit_index: int, bounds: list[int]
     ) -> tuple[str, dict] | None:
-        """(uri, chunk_meta) of an intact staged shard of this chunk, or None: then label it again.
+        """(uri, unit_meta) of an intact staged shard of this work unit, or None: label it again.
 
-        The store, not a result cache, decides what is done (issue 9): a shard counts only when it
-        is in this store, under this video and label version, was written for these chunk
+        The store, not a result cache, decides what is done: a shard counts only when it
+        is in this store, under this video and label version, was written for these unit
         bounds, is young enough that `gc` will not remove it before the commit, and its bytes
         and its models shard pass the checksum in their names. Damaged or foreign shards are
         skipped (left for `gc`), never an error.
@@ -486,7 +501,7 @@ class Store:
         candidates = []
         for entry in self.backend.list_files(directory):
             match = SHARD_NAME_RE.fullmatch(posixpath.basename(entry.path))
-            if match and int(match["chunk"]) == chunk_index and entry.mtime > youngest_allowed:
+            if match and int(match["index"]) == unit_index and entry.mtime > youngest_allowed:
                 candidates.append(entry)
         for entry in sorted(candidates, key=lambda item: -item.mtime):
             problems = check_shard(self.backend, entry.path, None, None)
@@ -495,15 +510,15 @@ class Store:
             except InputError as error:
                 problems.append(str(error))
                 header = {}
-            chunk = header.get("chunk") or {}
+            unit = header.get("unit") or {}
             if not problems and (header.get("kind"), header.get("video_id"), header.get("label_version")) != (
                 "labels",
                 video_id,
                 label_version,
             ):
                 problems.append("written for another video or version")
-            if not problems and list(chunk.get("bounds") or ()) != list(bounds):
-                problems.append(f"chunk bounds {chunk.get('bounds')} != {list(bounds)}")
+            if not problems and list(unit.get("bounds") or ()) != list(bounds):
+                problems.append(f"unit bounds {unit.get('bounds')} != {list(bounds)}")
             models = header.get("models")
             if not problems and models:
                 problems += check_shard(self.backend, models["path"], None, None)
@@ -514,7 +529,7 @@ class Store:
                 with self._lock:
                     self._readers.pop(entry.path, None)
                 continue
-            return self.backend.uri_of(entry.path), dict(chunk)
+            return self.backend.uri_of(entry.path), dict(unit)
         return None
 
     def commit_labels(
@@ -523,16 +538,16 @@ class Store:
         label_version: str,
         config: Mapping[str, Any],
         summary: Mapping[str, Any],
-        chunk_uris: list[str],
+        shard_uris: list[str],
     ) -> str:
         """Publish a video's labels of one version atomically; a no-op when already committed."""
         check_video_id(video_id)
         check_label_version(label_version)
-        if not chunk_uris:
-            raise InputError(f"commit of labels {label_version} for {video_id}: no chunks")
+        if not shard_uris:
+            raise InputError(f"commit of labels {label_version} for {video_id}: no shards")
         self._record_version(label_version, config)
         directory = Layout.labels_dir(video_id, label_version)
-        rels = sorted({self._staged_shard(uri, directory) for uri in chunk_uris})
+        rels = sorted({self._staged_shard(uri, directory) for uri in shard_uris})
         entries, model_owner = [], {}
         for rel, footer in zip(rels, self._read_footers(rels)):
             header = footer.header
@@ -550,13 +565,13 @@ class Store:
                 for name in models["names"]:
                     if name in model_owner:
                         raise InputError(
-                            f"labels of {video_id}: model {name} in chunks {model_owner[name]} and "
-                            f"{entry['chunk_index']}"
+                            f"labels of {video_id}: model {name} in units {model_owner[name]} and "
+                            f"{entry[UNIT_INDEX]}"
                         )
-                    model_owner[name] = entry["chunk_index"]
+                    model_owner[name] = entry[UNIT_INDEX]
                 entry["models"] = {**models, "bytes": self.backend.size(models["path"])}
             entries.append(entry)
-        entries.sort(key=lambda entry: (entry["chunk_index"], entry["frame_index"][0]))
+        entries.sort(key=lambda entry: (entry[UNIT_INDEX], entry["frame_index"][0]))
         manifest = {
             "schema_version": SCHEMA_VERSION,
             "kind": "labels",
@@ -564,7 +579,9 @@ class Store:
             "label_version": label_version,
             "created_at": _now(),
             "summary": dict(summary),
-            "num_frames": self._check_unique_frames(entries, f"labels {label_version} of {video_id}"),
+            "num_frames": self._check_unique_frames(
+                entries, UNIT_INDEX, f"labels {label_version} of {video_id}"
+            ),
             "shards": entries,
         }
         return self._commit(Layout.labels_manifest(video_id, label_version), manifest)
@@ -683,16 +700,30 @@ class Store:
                 result.setdefault(name, {})[filename] = data
         return result
 
-    # ---------------------------------------------------------------- readers
 
-    def torch_dataset(
-        self,
-        version: str | None = None,
-        videos: Iterable[str] | None = None,
-        statuses: Iterable[str] | None = ("ok",),
-        skip_damaged: bool = False,
-    ):
-        """Map-style torch Dataset of (RGB uint8 HxWx3, mask uint8 HxW 0/255, meta)."""
-        from storage.dataset import LabelledFrames
+class FrameWriter:
+    """`Store.frame_writer`: `add` each frame (BGR array), then `close` for the staged shard uris."""
 
-        return LabelledFrames.from_store(self, self.resolve_version(version), videos, statuses, skip_damaged)
+    def __init__(self, store: Store, video_id: str, image_format: str, jpeg_quality: int) -> None:
+        self.store, self.video_id = store, video_id
+        self.image_format, self.jpeg_quality = image_format, jpeg_quality
+        self.shard_uris: list[str] = []
+        self._rows: list[dict] = []
+
+    def add(self, frame_index: int, timestamp_s: float, image) -> None:
+        what = f"frames of {self.video_id}: frame {frame_index}"
+        data = encode_image(image, self.image_format, self.jpeg_quality, what)
+        self._rows.append({"frame_index": frame_index, "timestamp_s": timestamp_s, "image": data})
+        if len(self._rows) == self.store.config.frames_per_shard:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._rows:
+            self.shard_uris.append(
+                self.store.write_frame_shard(self.video_id, len(self.shard_uris), self._rows)
+            )
+            self._rows = []
+
+    def close(self) -> list[str]:
+        self._flush()
+        return list(self.shard_uris)

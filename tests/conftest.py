@@ -1,4 +1,4 @@
-"""Suite-wide rule (issue 11): a skipped test fails the run unless its reason is allowed here.
+"""Suite-wide rule: a skipped test fails the run unless its reason is allowed here.
 
 Test dependencies are plain imports (never skipped when missing), so a broken install fails with the
 missing module's name; this hook catches any other skip that would hide a requirement.

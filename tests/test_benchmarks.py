@@ -2,11 +2,12 @@
 
 The docs' numbers come from benchmarks/*.py; a benchmark that no longer runs, or writes a
 results file without its figures, fails here rather than on the day someone measures. Inputs
-are a few frames (SfM on 25 frames, training 1 step at 64x32): seconds to a minute each.
+are a few frames (SfM on 25 frames, training 1 step at 64x32), small enough for the suite.
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import subprocess
@@ -16,6 +17,7 @@ from pathlib import Path
 import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+NOT_BENCHMARKS = {"common", "results_page", "__init__"}  # the shared module and the page writer
 
 
 def at(results, path: str):
@@ -36,12 +38,12 @@ def fraction(value) -> bool:
 # (benchmark, its tiny arguments, {figure path: check}); {json} and {work} are filled per test.
 CASES = {
     "store_read": (
-        ["--frames", "20", "--size", "160x96", "--chunk", "10", "--out", "{json}"],
+        ["--frames", "20", "--size", "160x96", "--shard-frames", "10", "--json", "{json}"],
         {"results.0.samples_per_s": positive, "results.0.read_amplification": positive},
     ),
     "train_throughput": (
         ["--frames", "8", "--steps", "1", "--warmup", "0", "--size", "64x32", "--frame-size", "96x48"]
-        + ["--batch-size", "2", "--out", "{json}"],
+        + ["--batch-size", "2", "--json", "{json}"],
         {"train_images_per_s": positive, "loader_images_per_s": positive},
     ),
     "label_speed": (
@@ -86,7 +88,16 @@ CASES = {
 
 
 def test_every_benchmark_has_a_smoke_case():
-    assert sorted(CASES) == sorted(path.stem for path in BENCHMARKS.glob("*.py") if path.stem != "common")
+    assert sorted(CASES) == sorted(
+        path.stem for path in BENCHMARKS.glob("*.py") if path.stem not in NOT_BENCHMARKS
+    )
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_benchmark_imports_as_a_module(name):
+    """One import style works both ways: `python benchmarks/x.py` (below) and `import benchmarks.x`."""
+    module = importlib.import_module(f"benchmarks.{name}")
+    assert callable(module.main)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -102,5 +113,8 @@ def test_benchmark_runs_on_tiny_inputs_and_writes_its_figures(name, tmp_path):
     )
     assert done.returncode == 0, done.stderr[-3000:]
     results = json.loads(results_path.read_text())
+    # docs/results.md shows each figure beside the command that made it (benchmarks/results_page.py).
+    assert results["command"] == " ".join([str(BENCHMARKS / f"{name}.py"), *filled]), results["command"]
+    assert results["date"].endswith("+00:00"), results["date"]
     for path, check in figures.items():
         assert check(at(results, path)), f"{name}: {path} = {at(results, path)!r}"

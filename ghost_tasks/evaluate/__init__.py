@@ -13,6 +13,7 @@ from ghost_tasks.evaluate.evaluation import (
     GroundTruthExportConfig,
     evaluate,
     export_ground_truth,
+    headline,
 )
 from ghost_tasks.evaluate.ground_truth import GroundTruthConfig
 from ghost_tasks.evaluate.mask_truth import MaskEvalConfig, MaskEvalResult, evaluate_masks
@@ -28,5 +29,6 @@ __all__ = [
     "MaskEvalResult",
     "evaluate",
     "evaluate_masks",
+    "headline",
     "export_ground_truth",
 ]

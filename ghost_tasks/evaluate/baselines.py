@@ -26,8 +26,8 @@ import numpy as np
 from ghost_tasks.camera import Camera
 from ghost_tasks.config import FramesConfig, MaskConfig
 from ghost_tasks.errors import InputError
+from ghost_tasks.frames import resize
 from ghost_tasks.masks import FutureTrack, future_track, render_track_mask
-from ghost_tasks.train.data import resize
 
 log = logging.getLogger(__name__)
 
@@ -147,7 +147,7 @@ def _straight_ribbon(
     store: Any, version: str, ok: list[tuple[str, int]]
 ) -> tuple[StraightRibbon | None, str | None]:
     """Median path length in camera heights over ok frames, and the camera of the busiest model."""
-    from ghost_tasks.sfm import to_sparse_model
+    from ghost_tasks.sfm.types import to_sparse_model
 
     horizon, mask_config = _label_settings(store, version)
     ok_frames: dict[str, set[int]] = {}
@@ -161,8 +161,8 @@ def _straight_ribbon(
         heights = store.label_summary(video, version).get("camera_heights", {})
         keyframe_of = _keyframes(store, video, version)
         for name, files in sorted(store.models(video, version).items()):
-            chunk, _, model_id = name.partition("-")
-            height = heights.get(f"{chunk}/{model_id}")
+            unit, _, model_id = name.partition("-")
+            height = heights.get(f"{unit}/{model_id}")
             model = _read_model(files, to_sparse_model)
             if model is None:
                 unreadable += 1

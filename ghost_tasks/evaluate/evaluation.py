@@ -288,6 +288,15 @@ def _score_frames(config: EvalConfig, tally: _Tally, keeper: _ExampleKeeper) -> 
         )
 
 
+# The summary's figures a person reads first: the CLI prints them, the evaluate flows publish them.
+HEADLINE = ("soft_iou", "soft_iou_multilane", "frames", "frames_multilane", "skipped", "missing_predictions")
+
+
+def headline(summary: dict) -> dict:
+    """The HEADLINE figures of an evaluation summary (None where a kind of evaluation has none)."""
+    return {key: summary.get(key) for key in HEADLINE}
+
+
 def evaluate(config: EvalConfig) -> EvalResult:
     """Soft IoU of predictions against OpenLaneV2 reachability ground truth, overall and multi-lane."""
     gt_config = config.ground_truth

@@ -20,8 +20,8 @@ from ghost_tasks.errors import InputError
 
 @dataclass(frozen=True)
 class LaneScoreConfig:
-    # Issue acceptance for real dashcam labels: >= 90 % of an ok mask's pixels in the ego lane,
-    # its centre within 25 % of the lane width at every row.
+    # In lane, for real dashcam labels: >= 90 % of an ok mask's pixels in the ego lane, its centre
+    # within 25 % of the lane width at every row (docs/labeling.md, "Real dashcam video").
     min_inside_share: float = 0.9
     max_centre_offset: float = 0.25
     # Rows where the drawn lane is narrower than this share of the image width are not scored for

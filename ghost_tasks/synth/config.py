@@ -63,7 +63,8 @@ class SynthConfig:
     width: int = 640  # image width (px)
     height: int = 360  # image height (px)
     # Metres above the ground; dashcams sit at 1.0-2.2 m (KITTI: 1.65), a low sports car's at
-    # ~0.8 m and a van's or truck's at ~2.5 m: the range issue 14's accuracy sweep covers.
+    # ~0.8 m and a van's or truck's at ~2.5 m: the range the accuracy sweep covers
+    # (benchmarks/label_sweep.py).
     camera_height: float = 1.5
     fov_deg: float = 90.0  # horizontal field of view of the undistorted pinhole
     pitch_deg: float = 0.0  # constant downward tilt of the optical axis (positive: nose down)

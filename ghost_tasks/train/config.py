@@ -33,10 +33,10 @@ class TrainConfig:
     val_fraction: float = (
         0.1  # not in the paper (scooter: 1k of 21k frames held out); share of videos, by hash
     )
-    # Not in the paper (issue 5 allows it): brightness/contrast/saturation +-20 %; 0 = off.
+    # Not in the paper: brightness/contrast/saturation +-20 %; 0 = off.
     # Never flips: the driving side is part of the path. Off cost 0.18 Soft IoU on held-out real
     # frames at 20 epochs, two seeds each (0.086 vs 0.261; benchmarks/learn_real.py;
-    # docs/training.md, "The ablations").
+    # docs/training.md, "The ablations at 20 epochs").
     photometric: float = 0.2
     max_steps: int | None = None  # cap on train and val batches per epoch, for smoke tests and benchmarks
     seed: int = 0  # initial weights (from scratch), shuffling and jitter

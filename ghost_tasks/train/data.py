@@ -13,7 +13,9 @@ import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ghost_tasks.config import check_multiple
 from ghost_tasks.errors import InputError
+from ghost_tasks.frames import resize
 from ghost_tasks.train.model import ARCHITECTURES, IMAGENET, Normalization
 
 if TYPE_CHECKING:
@@ -26,24 +28,10 @@ logger = logging.getLogger(__name__)
 SIZE_MULTIPLE = max(arch.size_multiple for arch in ARCHITECTURES.values())
 
 
-def parse_size(text: str) -> tuple[int, int]:
-    """'1280x704' -> (1280, 704), width first; both sides must be positive multiples of 32."""
-    from ghost_tasks.config import parse_size as parse_box
-
-    size = parse_box(text)
-    if size is None:
-        raise InputError("training needs a size WxH (multiples of 32), not 'native'")
-    check_size(size)
-    return size
-
-
 def check_size(size: tuple[int, int]) -> None:
-    width, height = size
-    if width <= 0 or height <= 0 or width % SIZE_MULTIPLE or height % SIZE_MULTIPLE:
-        near = "x".join(str(max(SIZE_MULTIPLE, round(v / SIZE_MULTIPLE) * SIZE_MULTIPLE)) for v in size)
-        raise InputError(
-            f"size {width}x{height} is not a multiple of {SIZE_MULTIPLE} on both sides; try {near}"
-        )
+    if size[0] <= 0 or size[1] <= 0:
+        raise InputError(f"size must be positive, got {size[0]}x{size[1]}")
+    check_multiple(tuple(size), SIZE_MULTIPLE)
 
 
 @dataclass(frozen=True)
@@ -109,17 +97,6 @@ class ResizedSamples:
             torch.from_numpy(image).permute(2, 0, 1).contiguous(),
             torch.from_numpy(mask)[None].contiguous(),
         )
-
-
-def resize(array: Any, size: tuple[int, int]) -> Any:
-    """cv2 resize to (width, height): area averaging when shrinking, bilinear when growing."""
-    import cv2
-
-    height, width = array.shape[:2]
-    if (width, height) == tuple(size):
-        return array
-    shrink = size[0] * size[1] < width * height
-    return cv2.resize(array, tuple(size), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
 
 def to_model_input(
@@ -206,10 +183,12 @@ def open_training_data(
         len(split.val),
     )
 
+    from storage import torch_dataset
+
     def samples(ids: tuple[str, ...]) -> ResizedSamples:
         return ResizedSamples(
-            store.torch_dataset(
-                version=version, videos=list(ids), statuses=statuses, skip_damaged=skip_damaged
+            torch_dataset(
+                store, version=version, videos=list(ids), statuses=statuses, skip_damaged=skip_damaged
             ),
             size,
         )

@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
-from ghost_tasks.qc import STATUSES
 from ghost_tasks.train.checkpoint import (
     checkpoint_normalization,
     copy_checkpoint,
@@ -28,6 +27,7 @@ from ghost_tasks.train.config import TrainConfig, TrainResult
 from ghost_tasks.train.data import check_size, open_training_data, to_model_input, to_target
 from ghost_tasks.train.loss import LossConfig, asymmetric_loss, soft_iou
 from ghost_tasks.train.model import IMAGENET, Normalization, build_model, encoder_name, normalization
+from storage.schema import STATUSES
 
 if TYPE_CHECKING:
     import torch
@@ -164,7 +164,7 @@ def _run_epoch(run: _Run, epoch: int, progress: bool) -> None:
     run.shuffle.manual_seed(config.seed * 100_003 + epoch)
     norm = normalization(config.model)
     stats = _train_epoch(run.model, run.optimizer, run.train_loader, run.device, config, epoch, progress)
-    val_loss, val_iou = evaluate(run.model, run.val_loader, run.device, config.loss, config.max_steps, norm)
+    val_loss, val_iou = validate(run.model, run.val_loader, run.device, config.loss, config.max_steps, norm)
     run.last_record = {
         "epoch": epoch,
         **stats,
@@ -216,8 +216,8 @@ def resolve_device(name: str) -> torch.device:
 
 
 def default_workers(cuda: bool) -> int:
-    """Loader processes: on a GPU every core but one (measured: one worker decodes and resizes
-    ~19 720p frames/s on a contended core, so 200 images/s needs 10+); on CPU none, since
+    """Loader processes: on a GPU every core but one (one worker decodes and resizes about a
+    tenth of the 200 images/s goal: docs/training.md, "Throughput"); on CPU none, since
     workers would take cores from the model."""
     return min(16, max(1, (os.cpu_count() or 2) - 1)) if cuda else 0
 
@@ -291,7 +291,7 @@ def train_step(
     return loss.detach()
 
 
-def evaluate(
+def validate(
     model: torch.nn.Module,
     loader: Any,
     device: torch.device,

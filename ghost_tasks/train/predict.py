@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Any
 
 from ghost_tasks.errors import InputError
 from ghost_tasks.frames import IMAGE_SUFFIXES as FRAME_SUFFIXES
-from ghost_tasks.frames import VIDEO_SUFFIXES
+from ghost_tasks.frames import VIDEO_SUFFIXES, resize
 from ghost_tasks.overlays import overlay_red
 from ghost_tasks.train.checkpoint import checkpoint_normalization, load_checkpoint
 from ghost_tasks.train.config import TrainConfig
-from ghost_tasks.train.data import resize, to_model_input
+from ghost_tasks.train.data import to_model_input
 from ghost_tasks.train.model import Normalization, build_model
 
 if TYPE_CHECKING:

@@ -71,7 +71,7 @@ def write_synthetic_store(
                     frame_index=i, timestamp_s=i / 10, status="ok", camera_height=1.5, model_id=0, mask=mask
                 )
             )
-        store.commit_frames(video_id, {"source": "synthetic"}, [store.write_frame_chunk(video_id, 0, frames)])
-        chunk = store.write_label_chunk(video_id, version, 0, labels, model_files={})
-        store.commit_labels(video_id, version, config={"synthetic": True}, summary={}, chunk_uris=[chunk])
+        store.commit_frames(video_id, {"source": "synthetic"}, [store.write_frame_shard(video_id, 0, frames)])
+        chunk = store.write_unit_labels(video_id, version, 0, labels, model_files={})
+        store.commit_labels(video_id, version, config={"synthetic": True}, summary={}, shard_uris=[chunk])
     return uri

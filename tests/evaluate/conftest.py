@@ -222,15 +222,15 @@ def write_straight_store(uri: str, tmp_dir: Path, with_model: bool = True) -> st
                 keyframe=index,
             )
         )
-    store.commit_frames(video, {"source": "straight"}, [store.write_frame_chunk(video, 0, frames)])
+    store.commit_frames(video, {"source": "straight"}, [store.write_frame_shard(video, 0, frames)])
     models = {0: colmap_model_files(*straight_poses(), tmp_dir / "model")} if with_model else {}
-    chunk = store.write_label_chunk(video, STORE_VERSION, 0, labels, model_files=models)
+    unit = store.write_unit_labels(video, STORE_VERSION, 0, labels, model_files=models)
     store.commit_labels(
         video,
         STORE_VERSION,
         config=LabelConfig().version_dict(),
         summary={"camera_heights": {"0/0": STRAIGHT_HEIGHT}},
-        chunk_uris=[chunk],
+        shard_uris=[unit],
     )
     return uri
 

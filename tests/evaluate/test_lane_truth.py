@@ -7,13 +7,13 @@ import cv2
 import numpy as np
 import pytest
 
+from benchmarks.common import SHARED  # the shared data folder ($GHOST_SHARED_DATA)
 from ghost_tasks.config import FramesConfig
 from ghost_tasks.errors import InputError
 from ghost_tasks.evaluate.lane_truth import LaneFrame, LaneScoreConfig, load_lane_truth, score_in_lane
 from ghost_tasks.frames import read_frames
 
 LANES = Path(__file__).resolve().parents[1] / "data" / "lanes"
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "data"
 CONFIG = LaneScoreConfig()
 SIZE = (640, 360)
 # A lane from (160, 359)-(480, 359) at the bottom to (300, 200)-(340, 200): centre column 320.

@@ -1,6 +1,6 @@
 """Fixtures: one Prefect test server, tiny synthetic clips, an inbox and one labeled store.
 
-SfM on a 70-frame 320x180 clip takes 30-60 s on two cores, so the labeled store is made
+SfM on a 70-frame 320x180 clip is the slow part of these tests, so the labeled store is made
 once per session and the tests read it (the cache tests prove that nothing is relabeled).
 """
 
@@ -29,7 +29,7 @@ CLIP_FRAMES = 70  # min_frames is 20; 70 leaves 20 frames with a full 5 s future
 CLIP_SIZE = (320, 180)
 # Native size (no resize) and a fixed camera model (no calibration pass): the cheapest SfM.
 LABELING = LabelSettings(size="native", camera_model="SIMPLE_RADIAL")
-THREADS = Execution(runner="threads", max_workers=2)
+THREADS = Execution(runner="threads", workers=2)
 
 
 def render_clip(out: Path, seed: int, turn: str, frames: int = CLIP_FRAMES) -> Path:
@@ -53,7 +53,7 @@ def dask_task_names(address: str) -> set[str]:
         return set(client.run_on_scheduler(lambda dask_scheduler: sorted(dask_scheduler.task_prefixes)))
 
 
-def chunk_runs(tag: str) -> list:
+def unit_runs(tag: str) -> list:
     return [run for run in task_runs(tag) if run.name.startswith("label ")]
 
 

@@ -23,11 +23,11 @@ def test_ghost_flow_subcommand_parses_labeling_and_execution_flags():
             "dask",
             "--address",
             "tcp://127.0.0.1:8786",
-            "--max-workers",
+            "--workers",
             "4",
         ]
     )
-    assert (args.flow_command, args.all, args.mapper, args.runner, args.max_workers) == (
+    assert (args.flow_command, args.all, args.mapper, args.runner, args.workers) == (
         "relabel",
         True,
         "global",

@@ -12,7 +12,7 @@ from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey
 from flows.settings import Execution
 from storage import open_store
 from storage.maintenance import verify
-from tests.flows.conftest import LABELING, THREADS, chunk_runs, dask_task_names, render_clip, task_runs
+from tests.flows.conftest import LABELING, THREADS, dask_task_names, render_clip, task_runs, unit_runs
 
 
 def by_name(result: dict) -> dict:
@@ -36,7 +36,7 @@ def test_dataset_labels_good_clips_and_reports_the_corrupt_one(labeled_store):
     assert verify(store) == []
     assert len(store.videos()) == 2
     runs = task_runs("first-run")
-    assert sorted(run.state_name for run in chunk_runs("first-run")) == ["Completed", "Completed"]
+    assert sorted(run.state_name for run in unit_runs("first-run")) == ["Completed", "Completed"]
     bad_ingest = next(run for run in runs if run.name.endswith("bad.mp4"))
     assert bad_ingest.state_name == "Failed" and bad_ingest.run_count == 1  # deterministic: no retries
 
@@ -59,7 +59,7 @@ def test_second_run_hits_the_cache_without_sfm(labeled_store, inbox):
     with tags("second-run"):
         result = dataset(store=labeled_store["store"], inbox=str(inbox), labeling=LABELING, execution=THREADS)
     assert result["counts"] == {"labeled": 0, "already labeled": 2, "failed": 1}
-    assert chunk_runs("second-run") == []  # no chunk task at all: the store says both are done
+    assert unit_runs("second-run") == []  # no unit task at all: the store says both are done
     assert not [run for run in task_runs("second-run") if run.name.startswith("commit ")]
 
 
@@ -75,9 +75,9 @@ def test_relabel_on_dask_labels_only_the_new_clip(labeled_store, inbox, dask_add
     videos = by_name(result)
     assert result["counts"] == {"labeled": 1, "already labeled": 2, "failed": 1}
     assert videos["c.mp4"]["status"] == "labeled"
-    [chunk] = chunk_runs("relabel")
-    assert chunk.state_name == "Completed" and videos["c.mp4"]["summary"]["video_id"] in chunk.name
-    assert {"ingest", "label_chunk"} <= dask_task_names(dask_address)  # SfM ran on a Dask worker
+    [unit] = unit_runs("relabel")
+    assert unit.state_name == "Completed" and videos["c.mp4"]["summary"]["video_id"] in unit.name
+    assert {"ingest", "label_unit"} <= dask_task_names(dask_address)  # SfM ran on a Dask worker
     store = open_store(labeled_store["store"])
     assert len(store.videos()) == 3 and verify(store) == []
 

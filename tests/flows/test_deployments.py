@@ -130,7 +130,7 @@ def test_label_deployments_label_at_the_clis_version(name):
     ("name", "parameters", "key", "accepted"),
     [
         ("dataset", {"labeling": {"fsp": 5}}, "'fsp' in LabelSettings", "size, fps,"),
-        ("dataset", {"execution": {"max_worker": 5}}, "'max_worker' in Execution", "max_workers"),
+        ("dataset", {"execution": {"worker": 5}}, "'worker' in Execution", "workers"),
         ("train", {"config": {"epochz": 5}}, "'epochz' in TrainConfig", "epochs"),
         ("train", {"config": {"model": {"encodr": "x"}}}, "'encodr' in ModelConfig", "arch"),
         ("evaluate", {"config": {"chekpoint": "x"}}, "'chekpoint' in EvalConfig", "checkpoint"),
@@ -210,7 +210,7 @@ def served(tmp_path):
         serve.wait(timeout=60)
 
 
-@pytest.mark.slow  # 90 s: a server, a deploy and a worker's flow runs (CI runs it: make test-slow)
+@pytest.mark.slow  # a server, a deploy and a worker's flow runs (CI runs it: make test-slow)
 def test_served_deployments_label_a_clip_and_an_inbox_into_the_store(served, inbox):
     """The dataset deployment on one clip, then the nightly relabel on the inbox: a worker runs
     both from this checkout, and the results are read back from the store."""

@@ -1,4 +1,4 @@
-"""A dataset flow killed mid-video (issue 11): the re-run labels only what was not finished.
+"""A dataset flow killed mid-video: the re-run labels only what was not finished.
 
 The flow runs in its own process on a real 2-worker Dask LocalCluster, labeling a clip split
 into three work units; as soon as the first unit's label shard is staged in the store, the flow
@@ -27,7 +27,7 @@ from storage import open_store
 from storage.maintenance import verify
 from tests.flows.conftest import local_cluster, render_clip
 
-UNITS = LabelSettings(size="native", camera_model="SIMPLE_RADIAL", chunk_frames=50, threads=1)  # 3 units
+UNITS = LabelSettings(size="native", camera_model="SIMPLE_RADIAL", unit_frames=50, threads=1)  # 3 units
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -83,7 +83,7 @@ def test_killed_flow_resumes_from_the_store(clip, doomed_cluster, tmp_path):
         "native",
         "--camera-model",
         "SIMPLE_RADIAL",
-        "--chunk-frames",
+        "--unit-frames",
         "50",
         "--threads",
         "1",
@@ -110,7 +110,7 @@ def test_killed_flow_resumes_from_the_store(clip, doomed_cluster, tmp_path):
     assert open_store(str(store_root)).latest_version() is None  # staged, never committed
 
     resumed = dataset(
-        store=str(store_root), inputs=[str(clip)], labeling=UNITS, execution=Execution(max_workers=2)
+        store=str(store_root), inputs=[str(clip)], labeling=UNITS, execution=Execution(workers=2)
     )
     assert resumed["counts"] == {"labeled": 1, "already labeled": 0, "failed": 0}, resumed
     store = open_store(str(store_root))
@@ -125,7 +125,7 @@ def test_killed_flow_resumes_from_the_store(clip, doomed_cluster, tmp_path):
     assert [row[0] for row in rows] == list(range(130))  # every frame exactly once
 
     clean = tmp_path / "clean"
-    dataset(store=str(clean), inputs=[str(clip)], labeling=UNITS, execution=Execution(max_workers=2))
+    dataset(store=str(clean), inputs=[str(clip)], labeling=UNITS, execution=Execution(workers=2))
     clean_rows = label_rows(str(clean))
     differ = [row[:3] + clean_row[:3] for row, clean_row in zip(rows, clean_rows) if row != clean_row]
     assert len(clean_rows) == len(rows) and not differ, (

@@ -1,4 +1,4 @@
-"""Re-runs are decided by the store, not by a result cache (issue 9).
+"""Re-runs are decided by the store, not by a result cache.
 
 `make clean dataset`, a second clone with the same relative store path, and staged shards
 deleted or damaged between runs: each re-run completes and the store verifies.
@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from flows.dataset import dataset
-from ghost_tasks import pipeline
+from ghost_tasks import labeling, pipeline
 from ghost_tasks.errors import InputError
-from ghost_tasks.labeling import ChunkLabels, FrameLabel
+from ghost_tasks.labeling import FrameLabel, UnitLabels
 from ghost_tasks.sfm import SfmResult
 from storage import open_store
 from storage.maintenance import verify
@@ -37,19 +37,19 @@ def staged_shards(store_root: Path) -> list[Path]:
 
 
 class CountingLabeler:
-    """Stands in for the in-memory labeling of a chunk: every frame unregistered, calls counted."""
+    """Stands in for the in-memory labeling of a unit: every frame unregistered, calls counted."""
 
     def __init__(self) -> None:
         self.calls = 0
 
-    def __call__(self, frame_paths, chunk, num_video_frames, work_dir, config, progress=None) -> ChunkLabels:
+    def __call__(self, frame_paths, unit, num_video_frames, work_dir, config, progress=None) -> UnitLabels:
         self.calls += 1
         labels = tuple(
             FrameLabel(index, "unregistered", "stand-in", None, None, None)
-            for index in range(chunk.own_start, chunk.own_stop)
+            for index in range(unit.own_start, unit.own_stop)
         )
         sfm = SfmResult((), "SIMPLE_RADIAL", (), ("stand-in labeler",))
-        return ChunkLabels(chunk, labels, sfm, {}, np.arange(chunk.start, chunk.stop), {})
+        return UnitLabels(unit, labels, sfm, {}, np.arange(unit.start, unit.stop), {})
 
 
 @pytest.fixture
@@ -77,7 +77,7 @@ def test_make_clean_and_a_second_clone_relabel_from_scratch(clip, tmp_path, monk
 
 @pytest.fixture
 def failed_commit_store(clip, tmp_path, monkeypatch) -> Path:
-    """A store where a first run staged its chunk, then died at the commit (nothing committed)."""
+    """A store where a first run staged its unit, then died at the commit (nothing committed)."""
     monkeypatch.chdir(tmp_path)
     real_commit = pipeline.commit_video_labels
 
@@ -85,7 +85,7 @@ def failed_commit_store(clip, tmp_path, monkeypatch) -> Path:
         raise InputError("commit interrupted (test)")
 
     monkeypatch.setattr(pipeline, "commit_video_labels", broken_commit)
-    monkeypatch.setattr(pipeline, "label_chunk", CountingLabeler())
+    monkeypatch.setattr(labeling, "label_unit", CountingLabeler())
     first = label(clip)
     assert first["status"] == "failed" and "commit interrupted" in first["reason"]
     monkeypatch.setattr(pipeline, "commit_video_labels", real_commit)
@@ -96,7 +96,7 @@ def failed_commit_store(clip, tmp_path, monkeypatch) -> Path:
 
 def rerun(clip: Path, store_root: Path, monkeypatch) -> tuple[dict, int]:
     labeler = CountingLabeler()
-    monkeypatch.setattr(pipeline, "label_chunk", labeler)
+    monkeypatch.setattr(labeling, "label_unit", labeler)
     video = label(clip)
     assert video["status"] == "labeled", video["reason"]
     store = open_store(str(store_root))
@@ -107,7 +107,7 @@ def rerun(clip: Path, store_root: Path, monkeypatch) -> tuple[dict, int]:
     return video, labeler.calls
 
 
-def test_an_intact_staged_chunk_is_reused_from_the_store(clip, failed_commit_store, monkeypatch):
+def test_an_intact_staged_unit_is_reused_from_the_store(clip, failed_commit_store, monkeypatch):
     video, calls = rerun(clip, failed_commit_store, monkeypatch)
     assert calls == 0
     assert video["summary"]["counts"]["unregistered"] == video["summary"]["frames"]
@@ -130,9 +130,9 @@ def test_a_damaged_staged_shard_is_labeled_again(clip, failed_commit_store, monk
     assert len(staged_shards(failed_commit_store)) == 2  # the damaged one stays for `ghost store gc`
 
 
-def test_reuse_staged_false_labels_every_chunk_again(clip, failed_commit_store, monkeypatch):
+def test_reuse_staged_false_labels_every_unit_again(clip, failed_commit_store, monkeypatch):
     labeler = CountingLabeler()
-    monkeypatch.setattr(pipeline, "label_chunk", labeler)
+    monkeypatch.setattr(labeling, "label_unit", labeler)
     [video] = dataset(
         store=RELATIVE_STORE,
         inputs=[str(clip)],

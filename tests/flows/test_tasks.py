@@ -12,8 +12,8 @@ from flows.runners import build_task_runner
 from flows.settings import Execution, LabelSettings
 from ghost_cli import main
 from ghost_tasks.errors import GhostError, InputError
-from ghost_tasks.frames import Chunk
-from ghost_tasks.pipeline import ChunkOutcome, IngestResult
+from ghost_tasks.frames import WorkUnit
+from ghost_tasks.pipeline import IngestResult, UnitOutcome
 from ghost_tasks.progress import ProgressEvent, Stage
 
 
@@ -60,23 +60,21 @@ def test_transient_ingest_error_is_retried_and_input_error_is_not(monkeypatch):
     assert calls.count("good.mp4") == 2 and calls.count("bad.mp4") == 1
 
 
-def test_chunk_tasks_have_no_result_cache_the_store_decides(monkeypatch):
+def test_unit_tasks_have_no_result_cache_the_store_decides(monkeypatch):
     calls = []
 
-    def fake_label(store_uri, video_id, chunk, num_frames, config, progress, reuse_staged, units_at_once):
+    def fake_label(store_uri, video_id, unit, num_frames, config, progress, reuse_staged, units_at_once):
         calls.append((store_uri, reuse_staged, units_at_once))
-        progress(ProgressEvent(Stage.MATCH, 1, 4, "chunk 0"))
-        return ChunkOutcome(
-            video_id, chunk.chunk_index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1
-        )
+        progress(ProgressEvent(Stage.MATCH, 1, 4, "unit 0"))
+        return UnitOutcome(video_id, unit.index, f"{store_uri}/shard", {"ok": 1}, {}, "PINHOLE", (), 0.1)
 
-    monkeypatch.setattr(tasks.pipeline, "label_video_chunk", fake_label)
-    chunk = Chunk(chunk_index=0, start=0, own_start=0, own_stop=30, stop=30)
+    monkeypatch.setattr(tasks.pipeline, "label_unit", fake_label)
+    unit = WorkUnit(index=0, start=0, own_start=0, own_stop=30, stop=30)
     config = LabelSettings().to_config()
 
     @flow
     def label_once(reuse: bool = True):
-        return tasks.label_chunk("memory://same", "video-x", chunk, 30, config, reuse, 2, return_state=True)
+        return tasks.label_unit("memory://same", "video-x", unit, 30, config, reuse, 2, return_state=True)
 
     assert [label_once().name, label_once().name, label_once(reuse=False).name] == ["Completed"] * 3
     assert calls == [("memory://same", True, 2), ("memory://same", True, 2), ("memory://same", False, 2)]
@@ -98,18 +96,18 @@ def test_cluster_runner_refuses_the_ephemeral_server():
     with temporary_settings(updates={PREFECT_API_URL: None}):
         with pytest.raises(GhostError, match="make serve"):
             build_task_runner(Execution(runner="dask"))
-    assert type(build_task_runner(Execution(max_workers=3))).__name__ == "ThreadPoolTaskRunner"
+    assert type(build_task_runner(Execution(workers=3))).__name__ == "ThreadPoolTaskRunner"
 
 
-def test_concurrent_chunks_share_this_machines_threads(monkeypatch):
+def test_concurrent_units_share_this_machines_threads(monkeypatch):
     monkeypatch.setattr(os, "cpu_count", lambda: 8)
-    assert Execution(max_workers=2).colmap_threads(LabelSettings()) == 4
-    assert Execution(max_workers=3).colmap_threads(LabelSettings(threads=6)) == 2
-    assert Execution(runner="dask", max_workers=4).colmap_threads(LabelSettings()) == 2  # a local cluster
-    remote = Execution(runner="dask", address="tcp://10.0.0.5:8786", max_workers=4)
+    assert Execution(workers=2).colmap_threads(LabelSettings()) == 4
+    assert Execution(workers=3).colmap_threads(LabelSettings(threads=6)) == 2
+    assert Execution(runner="dask", workers=4).colmap_threads(LabelSettings()) == 2  # a local cluster
+    remote = Execution(runner="dask", address="tcp://10.0.0.5:8786", workers=4)
     assert remote.colmap_threads(LabelSettings()) is None  # remote workers use their own cores
     assert remote.colmap_threads(LabelSettings(threads=3)) == 3
-    assert (Execution(max_workers=3).chunks_per_machine, remote.chunks_per_machine) == (3, 1)
+    assert (Execution(workers=3).units_per_machine, remote.units_per_machine) == (3, 1)
 
 
 def test_cli_maps_flags_to_the_label_config(capsys):
@@ -131,11 +129,18 @@ def test_the_progress_artifact_shows_the_event_and_spares_the_api(monkeypatch):
         "update_progress_artifact",
         lambda artifact_id, percent, description: sent.append((percent, description)),
     )
-    artifact = tasks.ProgressArtifact("video-x chunk 0", step=10.0)
+    artifact = tasks.ProgressArtifact("video-x unit 0", step=10.0)
     for done in range(0, 101):  # one event per pair: only every 10 % reaches the API
-        artifact(ProgressEvent(Stage.MATCH, done, 100, "chunk 0"))
+        artifact(ProgressEvent(Stage.MATCH, done, 100, "unit 0"))
     artifact(ProgressEvent(Stage.DONE, 1, 1))
-    assert sent[0] == (0.0, "video-x chunk 0: match 0/100")
-    assert sent[-2] == (100.0, "video-x chunk 0: match 100/100")
-    assert sent[-1] == (100.0, "video-x chunk 0: done")
+    assert sent[0] == (0.0, "video-x unit 0: match 0/100")
+    assert sent[-2] == (100.0, "video-x unit 0: match 100/100")
+    assert sent[-1] == (100.0, "video-x unit 0: done")
     assert len(sent) == 12
+
+
+def test_the_flows_workers_follow_the_cli_rule():
+    import pydantic
+
+    with pytest.raises(pydantic.ValidationError, match="workers must be an int of at least 1, got 0"):
+        Execution(workers=0)

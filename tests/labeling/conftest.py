@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ghost_tasks.camera import Camera, project_points
-from ghost_tasks.sfm import SparseModel
+from ghost_tasks.sfm.types import SparseModel
 
 
 def yaw_rotation(yaw: float) -> np.ndarray:

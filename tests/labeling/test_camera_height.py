@@ -9,7 +9,7 @@ from ghost_tasks.camera_height import (
     height_spread,
 )
 from ghost_tasks.config import HeightConfig
-from ghost_tasks.sfm import SparseModel
+from ghost_tasks.sfm.types import SparseModel
 
 
 def test_theil_sen_intercept_ignores_30_percent_outliers():

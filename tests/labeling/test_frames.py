@@ -6,7 +6,7 @@ import pytest
 
 from ghost_tasks.config import FramesConfig
 from ghost_tasks.errors import InputError
-from ghost_tasks.frames import fitted_size, plan_chunks, read_frames, sample_timestamps
+from ghost_tasks.frames import fitted_size, plan_units, read_frames, sample_timestamps
 
 
 def write_video(path: Path, frames: int, fps: float, size=(160, 90)) -> Path:
@@ -88,16 +88,16 @@ def test_truncated_video_is_reported(tmp_path):
 
 
 def test_units_partition_the_frames_with_warm_up_before_and_horizon_after():
-    config = FramesConfig(chunk_frames=12_000, chunk_overlap=50, chunk_warmup=10)
-    chunks = plan_chunks(25_000, config)
-    assert [(c.start, c.own_start, c.own_stop, c.stop) for c in chunks] == [
+    config = FramesConfig(unit_frames=12_000, unit_overlap=50, unit_warmup=10)
+    units = plan_units(25_000, config)
+    assert [(c.start, c.own_start, c.own_stop, c.stop) for c in units] == [
         (0, 0, 12_000, 12_050),
         (11_990, 12_000, 24_000, 24_050),
         (23_990, 24_000, 25_000, 25_000),
     ]
-    owned = [frame for c in chunks for frame in range(c.own_start, c.own_stop)]
+    owned = [frame for c in units for frame in range(c.own_start, c.own_stop)]
     assert owned == list(range(25_000))  # every frame owned exactly once
-    tail = plan_chunks(12_010, config)
+    tail = plan_units(12_010, config)
     assert [(c.start, c.own_start, c.own_stop, c.stop) for c in tail] == [(0, 0, 12_010, 12_010)]
 
 

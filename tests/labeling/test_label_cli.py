@@ -66,7 +66,7 @@ def test_one_line_errors_without_traceback(clip, tmp_path, capsys):
     assert main(["label", str(clip / "video.mp4"), "--size", "12x", "--store", str(tmp_path / "s")]) == 2
     assert "size must be WxH" in capsys.readouterr().err
     assert main(["label", str(clip / "video.mp4"), "--workers", "0", "--store", str(tmp_path / "s")]) == 2
-    assert capsys.readouterr().err.strip() == "ghost: error: --workers must be at least 1, got 0"
+    assert capsys.readouterr().err.strip() == "ghost: error: workers must be an int of at least 1, got 0"
 
 
 def test_labels_match_truth(labeled, clip, tmp_path):

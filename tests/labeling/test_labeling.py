@@ -1,4 +1,4 @@
-"""label_chunk's orchestration around SfM: a bent mapping is mapped again from the same features,
+"""label_unit's orchestration around SfM: a bent mapping is mapped again from the same features,
 and QC judges every frame by its own window."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 from ghost_tasks import labeling
 from ghost_tasks.camera_height import HeightEstimate
 from ghost_tasks.config import LabelConfig
-from ghost_tasks.frames import Chunk
+from ghost_tasks.frames import WorkUnit
 from ghost_tasks.sfm import SfmResult
 
 from .conftest import make_model
@@ -45,7 +45,7 @@ class StandInSfm:
 
 
 def label(frame_paths, tmp_path, config=LabelConfig()):
-    return labeling.label_chunk(frame_paths, Chunk(0, 0, 0, FRAMES, FRAMES), 100, tmp_path / "work", config)
+    return labeling.label_unit(frame_paths, WorkUnit(0, 0, 0, FRAMES, FRAMES), 100, tmp_path / "work", config)
 
 
 def test_a_bent_mapping_is_mapped_again_from_its_own_features(

@@ -1,4 +1,4 @@
-"""The heap a work unit freed goes back to the OS before the next unit (issue 10: bounded memory)."""
+"""The heap a work unit freed goes back to the OS before the next unit (bounded memory)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import ctypes
 
 import pytest
 
-from ghost_tasks import pipeline
+from ghost_tasks import labeling, pipeline
 from ghost_tasks.memory import release_freed_heap
 from tests.noise_video import ingested_noise_video
 
@@ -43,7 +43,7 @@ def test_each_unit_trims_the_heap_even_when_it_fails(tmp_path, monkeypatch):
     def failing_unit(*args, **kwargs):
         raise RuntimeError("SfM died (test)")
 
-    monkeypatch.setattr(pipeline, "label_chunk", failing_unit)
+    monkeypatch.setattr(labeling, "label_unit", failing_unit)
     with pytest.raises(RuntimeError, match="SfM died"):
-        pipeline.label_video_chunk(store_uri, ingest.video_id, ingest.chunks[0], ingest.num_frames, config)
+        pipeline.label_unit(store_uri, ingest.video_id, ingest.units[0], ingest.num_frames, config)
     assert trims == [1]

@@ -15,7 +15,7 @@ from ghost_tasks.settings import LABEL_SETTINGS, SETTINGS_BY_NAME, label_config
 def test_defaults_are_the_config_dataclasses_own():
     assert label_config() == LabelConfig()
     assert label_config().label_version == LabelConfig().label_version
-    assert SETTINGS_BY_NAME["chunk_frames"].default == FramesConfig.chunk_frames
+    assert SETTINGS_BY_NAME["unit_frames"].default == FramesConfig.unit_frames
     assert SETTINGS_BY_NAME["size"].default == "x".join(map(str, FramesConfig.size))
     assert SETTINGS_BY_NAME["threads"].default is None  # all cores: the config's default_factory decides
 
@@ -25,7 +25,7 @@ def test_each_setting_lands_where_it_says():
         "size": "native",
         "fps": 5.0,
         "source_fps": 30.0,
-        "chunk_frames": 200,
+        "unit_frames": 200,
         "frame_format": "png",
         "mapper": "global",
         "camera_model": "PINHOLE",
@@ -40,18 +40,18 @@ def test_each_setting_lands_where_it_says():
         value = getattr(getattr(config, section), field)
         expected = setting.to_config(changed[setting.name]) if setting.to_config else changed[setting.name]
         assert value == expected, setting.name
-    assert config.frames.chunk_overlap == FramesConfig.chunk_overlap  # 5 s at 5 fps is 25 < 50
-    assert label_config({"fps": 20}).frames.chunk_overlap == 100  # the mask horizon at 20 fps
+    assert config.frames.unit_overlap == FramesConfig.unit_overlap  # 5 s at 5 fps is 25 < 50
+    assert label_config({"fps": 20}).frames.unit_overlap == 100  # the mask horizon at 20 fps
 
 
 @pytest.mark.parametrize(
     ("values", "message"),
     [
         ({"fps": 0}, "--fps and --source-fps must be positive"),
-        ({"chunk_frames": 10}, "--chunk-frames must be at least 50"),
+        ({"unit_frames": 10}, "--unit-frames must be at least 50"),
         (
-            {"chunk_frames": 60, "fps": 20},
-            r"--chunk-frames must be at least 100 \(the mask horizon: 5 s at 20 fps\)",
+            {"unit_frames": 60, "fps": 20},
+            r"--unit-frames must be at least 100 \(the mask horizon: 5 s at 20 fps\)",
         ),
         ({"mapper": "fancy"}, "--mapper must be one of incremental, global"),
         ({"fps": "fast"}, "--fps must be a float"),
@@ -71,7 +71,7 @@ def test_bad_values_are_one_line_user_errors(values, message):
 
 
 def test_the_horizon_rule_reads_the_users_fps():
-    assert label_config({"fps": 5, "chunk_frames": 30}).frames.chunk_frames == 30  # 5 s at 5 fps: 25
+    assert label_config({"fps": 5, "unit_frames": 30}).frames.unit_frames == 30  # 5 s at 5 fps: 25
 
 
 @pytest.mark.parametrize(
@@ -92,10 +92,10 @@ def test_label_flags_are_generated_from_the_declaration(command):
         assert action.option_strings == [setting.flag]
         assert action.type is setting.type and action.choices == setting.choices
         assert action.help.startswith(setting.help)
-    other = {"chunk_frames": "100", "frame_format": "png", "camera_model": "PINHOLE"}
+    other = {"unit_frames": "100", "frame_format": "png", "camera_model": "PINHOLE"}
     flags = [part for name, value in other.items() for part in (SETTINGS_BY_NAME[name].flag, value)]
     args = parser.parse_args([*command, *flags])
-    assert (args.chunk_frames, args.frame_format, args.camera_model) == (100, "png", "PINHOLE")
+    assert (args.unit_frames, args.frame_format, args.camera_model) == (100, "png", "PINHOLE")
 
 
 def test_flow_parameters_are_generated_from_the_declaration():

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmarks.common import KITTI_FORWARD
 from ghost_tasks import geometry
 from ghost_tasks.camera_height import estimate_camera_height
 from ghost_tasks.config import HeightConfig, SfmConfig
@@ -13,7 +14,7 @@ from ghost_tasks.errors import GhostError
 from ghost_tasks.progress import ProgressEvent, Stage
 from ghost_tasks.sfm import SfmFailure, reconstruct
 
-FORWARD = Path(__file__).resolve().parents[3] / "shared" / "data" / "kitti_forward_straight"
+FORWARD = KITTI_FORWARD  # under $GHOST_SHARED_DATA, else ../shared/data beside the checkout
 
 
 def kitti_centers(path: Path) -> np.ndarray:
@@ -70,13 +71,15 @@ def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first, thinned):
 
 def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, monkeypatch):
     """The road just ahead crosses the frame fast, so most of its points are tracked between
-    neighbouring frames only: the in-between frames must triangulate them (issue 10); then the
+    neighbouring frames only: the in-between frames must triangulate them; then the
     whole model is adjusted once (its tracks are half as long)."""
-    from ghost_tasks import sfm
+    from ghost_tasks.sfm import colmap
 
     adjusted = []
-    real_adjust = sfm._adjust_all
-    monkeypatch.setattr(sfm, "_adjust_all", lambda *args: adjusted.append(1) or real_adjust(*args))
+    real_adjust = colmap.adjust_mapper_globally
+    monkeypatch.setattr(
+        colmap, "adjust_mapper_globally", lambda *args: adjusted.append(1) or real_adjust(*args)
+    )
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     heights, adjustments = {}, {}
     for name, every_from in (("every frame", 10**9), ("thinned", 0)):
@@ -95,16 +98,16 @@ def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, mo
 
 
 def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatch, capfd):
-    """`auto` may keep a model refit with another lens than the database's camera (issue 10);
+    """`auto` may keep a model refit with another lens than the database's camera;
     the refits, mapping and registration leave COLMAP's INFO log off (ghost's log is not DEBUG),
     and their bundle adjustments keep to the unit's threads (COLMAP's default is every core: units
     fanned out side by side would oversubscribe, and a 1-thread unit would not be repeatable)."""
     import pycolmap
 
-    from ghost_tasks import sfm
+    from ghost_tasks.sfm import colmap, strategy
 
     solver_threads = {"refit": [], "registration": []}
-    real_adjuster, real_adjust_all = pycolmap.create_default_bundle_adjuster, sfm._adjust_all
+    real_adjuster, real_adjust_all = pycolmap.create_default_bundle_adjuster, colmap.adjust_mapper_globally
 
     def adjuster(options, *args):
         solver_threads["refit"].append(options.ceres.solver_options.num_threads)
@@ -116,9 +119,9 @@ def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatc
         return real_adjust_all(mapper, pipeline, *args)
 
     monkeypatch.setattr(pycolmap, "create_default_bundle_adjuster", adjuster)
-    monkeypatch.setattr(sfm, "_adjust_all", adjust_all)
+    monkeypatch.setattr(colmap, "adjust_mapper_globally", adjust_all)
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
-    monkeypatch.setattr(sfm, "_pick", lambda results: results[-1])  # the refit candidate wins
+    monkeypatch.setattr(strategy, "_pick", lambda results: results[-1])  # the refit candidate wins
     config = SfmConfig(num_threads=1, map_every_from=0)
     result = reconstruct(FORWARD / "image_l", names, tmp_path, config)
     assert result.camera_model == result.models[0].camera.model == "SIMPLE_RADIAL_FISHEYE"
@@ -129,7 +132,7 @@ def test_in_between_frames_register_to_a_refit_camera_model(tmp_path, monkeypatc
 
 
 def test_bad_settings_are_user_errors(tmp_path):
-    with pytest.raises(GhostError, match="unknown camera model"):
+    with pytest.raises(GhostError, match="--camera-model must be one of"):
         reconstruct(tmp_path, ["000000.png"] * 30, tmp_path, SfmConfig(camera_model="FANCY"))
     with pytest.raises(GhostError, match="--intrinsics needs --camera-model"):
         reconstruct(tmp_path, ["000000.png"] * 30, tmp_path, SfmConfig(intrinsics=(1.0, 1.0, 1.0, 1.0)))
@@ -140,9 +143,9 @@ def test_bad_settings_are_user_errors(tmp_path):
 def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
     import threading
 
-    from ghost_tasks import sfm
+    from ghost_tasks.sfm import progress as sfm_progress
 
-    monkeypatch.setattr(sfm, "PROGRESS_INTERVAL_S", 0.02)
+    monkeypatch.setattr(sfm_progress, "PROGRESS_INTERVAL_S", 0.02)
     events, count, finished = [], [0], threading.Event()
 
     def silent_call():  # stands in for a COLMAP call that says nothing until it returns
@@ -150,7 +153,7 @@ def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
             count[0] += 1
             finished.wait(0.02)
 
-    with sfm._Watcher(events.append, Stage.EXTRACT, 10, lambda: count[0]):
+    with sfm_progress.Watcher(events.append, Stage.EXTRACT, 10, lambda: count[0]):
         silent_call()
     heartbeats = [event.done for event in events[1:-1]]
     assert events[0] == ProgressEvent(Stage.EXTRACT, 0, 10) and events[-1] == ProgressEvent(
@@ -162,11 +165,13 @@ def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
 
 
 def test_the_watcher_survives_a_locked_or_missing_database(tmp_path, monkeypatch):
-    from ghost_tasks import sfm
+    from ghost_tasks.sfm import progress as sfm_progress
 
-    monkeypatch.setattr(sfm, "PROGRESS_INTERVAL_S", 0.01)
+    monkeypatch.setattr(sfm_progress, "PROGRESS_INTERVAL_S", 0.01)
     events = []
-    with sfm._Watcher(events.append, Stage.MATCH, 5, sfm._count_rows(tmp_path / "none.db", "matches")):
+    with sfm_progress.Watcher(
+        events.append, Stage.MATCH, 5, sfm_progress.count_rows(tmp_path / "none.db", "matches")
+    ):
         import time
 
         time.sleep(0.05)
@@ -174,10 +179,10 @@ def test_the_watcher_survives_a_locked_or_missing_database(tmp_path, monkeypatch
 
 
 def test_the_mapper_gets_the_video_settings_of_the_config(tmp_path, monkeypatch):
-    """Each SfmConfig lever reaches COLMAP's options (issue 10: measured in docs/labeling.md)."""
+    """Each SfmConfig lever reaches COLMAP's options (measured in docs/labeling.md, "SfM")."""
     import pycolmap
 
-    from ghost_tasks import sfm
+    from ghost_tasks.sfm import colmap
 
     seen = {}
 
@@ -187,19 +192,23 @@ def test_the_mapper_gets_the_video_settings_of_the_config(tmp_path, monkeypatch)
 
     names = [f"{index:06d}.png" for index in range(7)]
     monkeypatch.setattr(pycolmap, "incremental_mapping", fake_mapping)
-    monkeypatch.setattr(sfm, "_num_images", lambda database: len(names))
-    monkeypatch.setattr(sfm, "_all_names", lambda database: names)
+    monkeypatch.setattr(colmap, "num_images", lambda database: len(names))
+    monkeypatch.setattr(colmap, "all_names", lambda database: names)
     config = SfmConfig(num_threads=1)
-    sfm._map(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
+    colmap.map_frames(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
     assert seen["options"].image_names == []  # a unit shorter than map_every_from: every frame
     config = replace(config, map_every_from=len(names))
-    sfm._map(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
+    colmap.map_frames(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
     options = seen["options"]
     # every 2nd frame and the last go to the mapper; _register_between adds the rest
     assert options.image_names == [names[0], names[2], names[4], names[6]]
-    sfm._map(tmp_path / "db", tmp_path, tmp_path, replace(config, map_every=3), relaxed=True, fixed=False)
+    colmap.map_frames(
+        tmp_path / "db", tmp_path, tmp_path, replace(config, map_every=3), relaxed=True, fixed=False
+    )
     assert seen["options"].image_names == [names[0], names[3], names[6]]
-    sfm._map(tmp_path / "db", tmp_path, tmp_path, replace(config, map_every=1), relaxed=True, fixed=False)
+    colmap.map_frames(
+        tmp_path / "db", tmp_path, tmp_path, replace(config, map_every=1), relaxed=True, fixed=False
+    )
     assert seen["options"].image_names == []  # COLMAP's "all"
     options = seen["options"]
     assert options.ba_global_frames_ratio == config.ba_global_frames_ratio
@@ -217,7 +226,7 @@ def test_image_ids_follow_the_frame_names_whatever_thread_finishes_first(tmp_pat
     import cv2
     import pycolmap
 
-    from ghost_tasks import sfm
+    from ghost_tasks.sfm import colmap
 
     rng = np.random.default_rng(0)
     names = []
@@ -230,7 +239,7 @@ def test_image_ids_follow_the_frame_names_whatever_thread_finishes_first(tmp_pat
         names.append(f"{index:06d}.png")
         cv2.imwrite(str(tmp_path / names[-1]), image)
     database = tmp_path / "features.db"
-    sfm._extract_features(database, tmp_path, names, SfmConfig(num_threads=2))
+    colmap.extract_features(database, tmp_path, names, SfmConfig(num_threads=2))
     db = pycolmap.Database.open(database)
     try:
         images = sorted((image.image_id, image.name) for image in db.read_all_images())
@@ -245,7 +254,7 @@ def test_matching_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeyp
     CPU matcher and multi-threaded Ceres are not repeatable: docs/labeling.md)."""
     import pycolmap
 
-    from ghost_tasks import sfm
+    from ghost_tasks.sfm import colmap
 
     seen = {}
 
@@ -260,10 +269,10 @@ def test_matching_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeyp
     monkeypatch.setattr(pycolmap, "match_sequential", fake_match)
     monkeypatch.setattr(pycolmap, "incremental_mapping", fake_mapping)
     monkeypatch.setattr(pycolmap.Database, "open", lambda path: _FakeDatabase(len(names)))
-    monkeypatch.setattr(sfm, "_all_names", lambda database: names)
+    monkeypatch.setattr(colmap, "all_names", lambda database: names)
     config = SfmConfig(num_threads=8)
-    sfm._match(tmp_path / "db", config)
-    sfm._map(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
+    colmap.match(tmp_path / "db", config)
+    colmap.map_frames(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
     assert seen == {"match": (1, 1), "map": (1, 1)}
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from ghost_cli import main
 from ghost_tasks.config import FramesConfig
-from ghost_tasks.frames import plan_chunks
+from ghost_tasks.frames import plan_units
 from ghost_tasks.geometry import mask_iou
 from storage import open_store
 from storage.maintenance import verify
@@ -35,7 +35,7 @@ def label(inputs: list[str], store: Path, *flags: str) -> None:
 def units_store(tmp_path_factory) -> tuple[Path, Path]:
     clip = render(tmp_path_factory.mktemp("clip") / "drive", 170, seed=5, turn="s")
     store = tmp_path_factory.mktemp("store") / "store"
-    label([str(clip / "video.mp4")], store, "--chunk-frames", str(UNIT_FRAMES))
+    label([str(clip / "video.mp4")], store, "--unit-frames", str(UNIT_FRAMES))
     return clip, store
 
 
@@ -47,8 +47,8 @@ def test_every_frame_is_labeled_once_across_units(units_store):
     version = store.latest_version()
     rows = store.label_rows(video_id, version)
     assert rows["frame_index"].to_pylist() == list(range(170))
-    manifest_chunks = {entry["chunk_index"] for entry in store.labels_manifest(video_id, version)["shards"]}
-    assert manifest_chunks == {0, 1, 2}
+    manifest_units = {entry["unit_index"] for entry in store.labels_manifest(video_id, version)["shards"]}
+    assert manifest_units == {0, 1, 2}
     assert len(store.label_summary(video_id, version)["camera_heights"]) >= 3  # a height per unit's model
 
 
@@ -57,7 +57,7 @@ def test_boundary_frames_keep_their_masks_and_accuracy(units_store):
     store = open_store(str(store_dir))
     [video_id] = store.videos()
     version = store.latest_version()
-    starts = [chunk.own_start for chunk in plan_chunks(170, FramesConfig(chunk_frames=UNIT_FRAMES))][1:]
+    starts = [unit.own_start for unit in plan_units(170, FramesConfig(unit_frames=UNIT_FRAMES))][1:]
     labels = store.labels(version)
     statuses = dict(zip(labels["frame_index"].to_pylist(), labels["status"].to_pylist()))
     boundary, interior = [], []

@@ -22,8 +22,8 @@ CONFIG = {"mask_width": 1.5, "window": 50}
 @dataclass(frozen=True)
 class SyntheticVideo:
     name: str
-    chunks: int = 3
-    frames_per_chunk: int = 5
+    shards: int = 3
+    frames_per_shard: int = 5
     height: int = 12
     width: int = 16
 
@@ -33,10 +33,10 @@ class SyntheticVideo:
 
     @property
     def num_frames(self) -> int:
-        return self.chunks * self.frames_per_chunk
+        return self.shards * self.frames_per_shard
 
-    def frame_indices(self, chunk: int) -> range:
-        return range(chunk * self.frames_per_chunk, (chunk + 1) * self.frames_per_chunk)
+    def frame_indices(self, shard: int) -> range:
+        return range(shard * self.frames_per_shard, (shard + 1) * self.frames_per_shard)
 
     def image(self, frame_index: int) -> np.ndarray:
         """Deterministic RGB content, distinct per video and frame."""
@@ -59,16 +59,16 @@ def png(array: np.ndarray) -> bytes:
     return cv2.imencode(".png", array)[1].tobytes()
 
 
-def frame_rows(video: SyntheticVideo, chunk: int) -> list[dict]:
+def frame_rows(video: SyntheticVideo, shard: int) -> list[dict]:
     return [
         {"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))}
-        for i in video.frame_indices(chunk)
+        for i in video.frame_indices(shard)
     ]
 
 
-def label_rows(video: SyntheticVideo, chunk: int) -> list[LabelRow]:
+def label_rows(video: SyntheticVideo, shard: int) -> list[LabelRow]:
     rows = []
-    for i in video.frame_indices(chunk):
+    for i in video.frame_indices(shard):
         ok = video.status(i) == "ok"
         rows.append(
             LabelRow(
@@ -76,19 +76,19 @@ def label_rows(video: SyntheticVideo, chunk: int) -> list[LabelRow]:
                 timestamp_s=i / 10,
                 status=video.status(i),
                 reason="" if ok else "no trajectory",
-                camera_height=1.4 + chunk / 10 if ok else None,
-                model_id=chunk,
+                camera_height=1.4 + shard / 10 if ok else None,
+                model_id=shard,
                 mask=video.mask(i) if ok else None,
-                extra={"chunk": chunk},
+                extra={"shard": shard},
             )
         )
     return rows
 
 
-def model_files(chunk: int) -> dict[int, dict[str, bytes]]:
-    """Chunk `chunk`'s one SfM model, numbered like the chunk (stored as model_name(chunk, chunk))."""
+def model_files(shard: int) -> dict[int, dict[str, bytes]]:
+    """WorkUnit `shard`'s one SfM model, numbered like the shard (stored as model_name(shard, shard))."""
     return {
-        chunk: {name: f"{name}:{chunk}".encode() for name in ("cameras.bin", "images.bin", "points3D.bin")}
+        shard: {name: f"{name}:{shard}".encode() for name in ("cameras.bin", "images.bin", "points3D.bin")}
     }
 
 
@@ -96,8 +96,8 @@ def write_video(store, video: SyntheticVideo, version: str = VERSION) -> None:
     """What the labeling pipeline does per video, skipping whatever is already committed."""
     if not store.has_frames(video.video_id):
         uris = [
-            store.write_frame_chunk(video.video_id, chunk, frame_rows(video, chunk))
-            for chunk in range(video.chunks)
+            store.write_frame_shard(video.video_id, shard, frame_rows(video, shard))
+            for shard in range(video.shards)
         ]
         meta = {
             "source_name": video.name,
@@ -109,10 +109,10 @@ def write_video(store, video: SyntheticVideo, version: str = VERSION) -> None:
         store.commit_frames(video.video_id, meta, uris)
     if not store.has_labels(video.video_id, version):
         uris = [
-            store.write_label_chunk(
-                video.video_id, version, chunk, label_rows(video, chunk), model_files(chunk)
+            store.write_unit_labels(
+                video.video_id, version, shard, label_rows(video, shard), model_files(shard)
             )
-            for chunk in range(video.chunks)
+            for shard in range(video.shards)
         ]
         summary = {
             "frames": video.num_frames,

@@ -1,4 +1,4 @@
-"""Damaged shards (issue 11): caught by verify, and readers name the shard or skip when asked.
+"""Damaged shards: caught by verify, and readers name the shard or skip when asked.
 
 One flipped byte inside a stored image is the case that matters: the Parquet file still parses,
 so only the per-page CRC stops it from decoding as a silently wrong frame or mask.
@@ -17,7 +17,7 @@ from ghost_tasks.errors import InputError
 from storage.maintenance import verify
 from tests.storage.synthetic import VERSION, SyntheticVideo, png, write_video
 
-VIDEO = SyntheticVideo("damaged", chunks=2, frames_per_chunk=6, height=24, width=32)
+VIDEO = SyntheticVideo("damaged", shards=2, frames_per_shard=6, height=24, width=32)
 
 
 def flip_byte_inside(path: Path, blob: bytes) -> None:
@@ -35,23 +35,23 @@ def store(tmp_path):
     return opened
 
 
-def shard_of(store, tree: str, chunk: int) -> Path:
-    [path] = Path(store.backend.root, tree).rglob(f"{chunk:06d}-*.parquet")
+def shard_of(store, tree: str, shard: int) -> Path:
+    [path] = Path(store.backend.root, tree).rglob(f"{shard:06d}-*.parquet")
     return path
 
 
 def test_a_flipped_byte_in_a_mask_is_caught_everywhere(store, tmp_path, capsys):
-    frame = 0  # status ok, chunk 0
+    frame = 0  # status ok, shard 0
     shard = shard_of(store, "labels", 0)
     flip_byte_inside(shard, png(VIDEO.mask(frame)))
     assert any(shard.name in problem and "checksum" in problem for problem in verify(store))
 
     reopened = storage.open_store(store.uri)  # a fresh reader: nothing cached from before
-    dataset = reopened.torch_dataset(VERSION)
+    dataset = storage.torch_dataset(reopened, VERSION)
     position = [ref.frame_index for ref in dataset.frames].index(frame)
     with pytest.raises(InputError, match=rf"frame {frame}: corrupt shard .*{shard.name}"):
         dataset[position]
-    skipping = reopened.torch_dataset(VERSION, skip_damaged=True)
+    skipping = storage.torch_dataset(reopened, VERSION, skip_damaged=True)
     image, mask, meta = skipping[position]
     assert meta["frame_index"] != frame and image.shape == (VIDEO.height, VIDEO.width, 3)
 
@@ -66,10 +66,10 @@ def test_a_flipped_byte_in_a_mask_is_caught_everywhere(store, tmp_path, capsys):
 
 
 def test_a_flipped_byte_in_a_frame_names_its_shard(store):
-    frame = 8  # status ok, chunk 1
+    frame = 8  # status ok, shard 1
     shard = shard_of(store, "frames", 1)
     flip_byte_inside(shard, png(VIDEO.image(frame)))
-    dataset = storage.open_store(store.uri).torch_dataset(VERSION)
+    dataset = storage.torch_dataset(storage.open_store(store.uri), VERSION)
     position = [ref.frame_index for ref in dataset.frames].index(frame)
     with pytest.raises(InputError, match=rf"corrupt shard .*{shard.name}"):
         dataset[position]

@@ -16,7 +16,7 @@ from tests.storage.synthetic import VERSION, SyntheticVideo, write_video
 @pytest.fixture
 def labelled(tmp_path):
     store = storage.open_store(tmp_path / "store")
-    videos = [SyntheticVideo("a"), SyntheticVideo("b", chunks=2)]
+    videos = [SyntheticVideo("a"), SyntheticVideo("b", shards=2)]
     for video in videos:
         write_video(store, video)
     return store, {video.video_id: video for video in videos}
@@ -24,7 +24,7 @@ def labelled(tmp_path):
 
 def test_items_match_what_was_written(labelled):
     store, videos = labelled
-    dataset = store.torch_dataset()
+    dataset = storage.torch_dataset(store)
     expected = sum(video.status(i) == "ok" for video in videos.values() for i in range(video.num_frames))
     assert len(dataset) == expected
     for index in (0, len(dataset) // 2, len(dataset) - 1):
@@ -39,17 +39,17 @@ def test_items_match_what_was_written(labelled):
 def test_filters(labelled):
     store, videos = labelled
     a = next(video for video in videos.values() if video.name == "a")
-    everything = store.torch_dataset(version=VERSION, videos=[a.video_id], statuses=None)
+    everything = storage.torch_dataset(store, version=VERSION, videos=[a.video_id], statuses=None)
     assert len(everything) == a.num_frames
     image, mask, meta = everything[3]
     assert meta["status"] == "null" and not mask.any() and np.isnan(meta["camera_height"])
     with pytest.raises(InputError, match="has no video"):
-        store.torch_dataset(videos=["nope-0000000000000000"])
+        storage.torch_dataset(store, videos=["nope-0000000000000000"])
 
 
 def test_dataloader_with_two_workers(labelled):
     store, videos = labelled
-    dataset = store.torch_dataset()
+    dataset = storage.torch_dataset(store)
     assert pickle.loads(pickle.dumps(dataset))._store is None, "workers must open their own store"
     loader = torch.utils.data.DataLoader(
         dataset, batch_size=4, shuffle=True, num_workers=2, generator=torch.Generator().manual_seed(0)

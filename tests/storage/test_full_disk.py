@@ -1,4 +1,4 @@
-"""A disk that fills up mid-write (issue 11): one clear error, nothing half-written, a re-run completes.
+"""A disk that fills up mid-write: one clear error, nothing half-written, a re-run completes.
 
 The small disks are real tmpfs mounts with a size limit (the suite runs as root, as CI does);
 a failing mount fails the test with its reason rather than skipping it.
@@ -17,8 +17,8 @@ from storage.maintenance import gc, info, verify
 from storage.names import TEMP_TAG
 from tests.storage.synthetic import VERSION, SyntheticVideo, write_video
 
-# 320x240 random frames: ~230 KB each as PNG, so a 1 MiB disk fills within the first chunk.
-VIDEO = SyntheticVideo("full-disk", chunks=3, frames_per_chunk=5, height=240, width=320)
+# 320x240 random frames: ~230 KB each as PNG, so a 1 MiB disk fills within the first shard.
+VIDEO = SyntheticVideo("full-disk", shards=3, frames_per_shard=5, height=240, width=320)
 
 
 @pytest.fixture
@@ -60,17 +60,17 @@ def test_a_full_store_disk_says_where_and_how_much_and_a_rerun_completes(small_d
 def test_a_full_scratch_disk_is_refused_before_sfm(small_disk, tmp_path, monkeypatch):
     import tempfile
 
-    from ghost_tasks import pipeline
+    from ghost_tasks import labeling, pipeline
     from tests.noise_video import ingested_noise_video
 
     store_uri, config, ingest = ingested_noise_video(tmp_path, 30, (320, 240))
     monkeypatch.setattr(tempfile, "tempdir", str(small_disk))
     calls = []
-    monkeypatch.setattr(pipeline, "label_chunk", lambda *args, **kwargs: calls.append(args))
+    monkeypatch.setattr(labeling, "label_unit", lambda *args, **kwargs: calls.append(args))
     with pytest.raises(
         StorageFull, match=rf"no space left for scratch in {small_disk}: unit 0 .* needs about [0-9,]+ bytes"
     ):
-        pipeline.label_video_chunk(store_uri, ingest.video_id, ingest.chunks[0], ingest.num_frames, config)
+        pipeline.label_unit(store_uri, ingest.video_id, ingest.units[0], ingest.num_frames, config)
     assert calls == [] and list(small_disk.iterdir()) == []  # refused before any scratch was written
 
 
@@ -81,18 +81,18 @@ def test_units_side_by_side_count_each_others_scratch(small_disk, tmp_path, monk
     from tests.noise_video import ingested_noise_video
 
     store_uri, config, ingest = ingested_noise_video(tmp_path, 30, (320, 240))
-    [chunk] = ingest.chunks
+    [shard] = ingest.units
     store = storage.open_store(store_uri)
     one_unit = (
-        store.frame_bytes(ingest.video_id, chunk.start, chunk.stop)
+        store.frame_bytes(ingest.video_id, shard.start, shard.stop)
         + 30 * pipeline.SFM_SCRATCH_BYTES_PER_FRAME
     )
     grow(small_disk, f"{int(1.5 * one_unit) // 1024}k")  # room for one unit's scratch, not for two
     monkeypatch.setattr(tempfile, "tempdir", str(small_disk))
     labeled = []
     monkeypatch.setattr(pipeline, "_label_unit", lambda *args: labeled.append(args) or "labeled")
-    label = pipeline.label_video_chunk
-    assert label(store_uri, ingest.video_id, chunk, ingest.num_frames, config, units_at_once=1) == "labeled"
+    label = pipeline.label_unit
+    assert label(store_uri, ingest.video_id, shard, ingest.num_frames, config, units_at_once=1) == "labeled"
     with pytest.raises(StorageFull, match=r"with 2 units side by side, [0-9,]+ free .*--workers"):
-        label(store_uri, ingest.video_id, chunk, ingest.num_frames, config, units_at_once=2)
+        label(store_uri, ingest.video_id, shard, ingest.num_frames, config, units_at_once=2)
     assert len(labeled) == 1

@@ -50,8 +50,8 @@ def test_gc_removes_orphans_and_temps_only(tmp_path):
     store = committed_store(root)
     before = sorted(p for p in root.rglob("*") if p.is_file())
     video = SyntheticVideo("crashed")
-    orphan_frames = store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))
-    orphan_labels = store.write_label_chunk(
+    orphan_frames = store.write_frame_shard(video.video_id, 0, frame_rows(video, 0))
+    orphan_labels = store.write_unit_labels(
         SyntheticVideo("a").video_id, VERSION, 7, label_rows(video, 0), {7: {"cameras.bin": b"x"}}
     )
     temp = root / "manifests" / "frames" / f"{video.video_id}.json.tmp-123-abcd"
@@ -69,7 +69,7 @@ def test_gc_age_threshold(tmp_path):
     root = tmp_path / "store"
     store = committed_store(root)
     video = SyntheticVideo("old")
-    orphan = store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))
+    orphan = store.write_frame_shard(video.video_id, 0, frame_rows(video, 0))
     path = orphan[len("file://") :]
     old = time.time() - 7200
     os.utime(path, (old, old))
@@ -95,10 +95,10 @@ def test_info_yield_counts_only_frames_with_a_future(tmp_path):
     video_id = "clip-0123456789abcdef"
     video = SyntheticVideo("y")
     rows = [{"frame_index": i, "timestamp_s": i / 10, "image": png(video.image(i))} for i in range(5)]
-    store.commit_frames(video_id, {"num_frames": 5}, [store.write_frame_chunk(video_id, 0, rows)])
+    store.commit_frames(video_id, {"num_frames": 5}, [store.write_frame_shard(video_id, 0, rows)])
     statuses = ["ok", "ok", "null", "no_future", "no_future"]
     labels = [LabelRow(frame_index=i, timestamp_s=i / 10, status=status) for i, status in enumerate(statuses)]
-    shard = store.write_label_chunk(video_id, VERSION, 0, labels, {})
+    shard = store.write_unit_labels(video_id, VERSION, 0, labels, {})
     store.commit_labels(video_id, VERSION, {}, {}, [shard])
     (version,) = info(store)["label_versions"]
     assert version["yield"] == pytest.approx(2 / 3)

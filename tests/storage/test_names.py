@@ -63,18 +63,18 @@ def test_bad_digest_is_refused(digest):
 )
 def test_store_refuses_unsafe_ids(tmp_path, video_id):
     store = storage.open_store(tmp_path / "store")
-    rows = frame_rows(SyntheticVideo("x", chunks=1), 0)
+    rows = frame_rows(SyntheticVideo("x", shards=1), 0)
     with pytest.raises(InputError, match="invalid video id"):
-        store.write_frame_chunk(video_id, 0, rows)
+        store.write_frame_shard(video_id, 0, rows)
     with pytest.raises(InputError, match="invalid video id"):
         store.has_frames(video_id)
     assert not os.path.exists(tmp_path / "store" / "frames") and not any(tmp_path.parent.glob("x"))
 
 
-def test_commit_refuses_foreign_chunk_uris(tmp_path):
+def test_commit_refuses_foreign_shard_uris(tmp_path):
     store = storage.open_store(tmp_path / "store")
-    a, b = SyntheticVideo("a", chunks=1), SyntheticVideo("b", chunks=1)
-    a_uri = store.write_frame_chunk(a.video_id, 0, frame_rows(a, 0))
+    a, b = SyntheticVideo("a", shards=1), SyntheticVideo("b", shards=1)
+    a_uri = store.write_frame_shard(a.video_id, 0, frame_rows(a, 0))
     outside = tmp_path / "outside.parquet"
     outside.write_bytes(open(a_uri[len("file://") :], "rb").read())
     for bad in (
@@ -90,16 +90,16 @@ def test_commit_refuses_foreign_chunk_uris(tmp_path):
         store.commit_frames(b.video_id, {}, [a_uri])  # another video's shard
 
 
-def test_bad_label_version_and_chunk_index(tmp_path):
+def test_bad_label_version_and_shard_index(tmp_path):
     store = storage.open_store(tmp_path / "store")
-    video = SyntheticVideo("a", chunks=1)
+    video = SyntheticVideo("a", shards=1)
     for version in ("", "V1", "a/b", "../x", "a" * 65, "a_b"):
         with pytest.raises(InputError):
-            store.write_label_chunk(video.video_id, version, 0, [], {})
-    for chunk in (-1, 1.5, "0", True, 10**7):
+            store.write_unit_labels(video.video_id, version, 0, [], {})
+    for shard in (-1, 1.5, "0", True, 10**7):
         with pytest.raises(InputError):
-            store.write_frame_chunk(video.video_id, chunk, frame_rows(video, 0))
+            store.write_frame_shard(video.video_id, shard, frame_rows(video, 0))
     with pytest.raises(InputError, match="invalid model"):
-        store.write_label_chunk(
+        store.write_unit_labels(
             video.video_id, "v1", 0, [LabelRow(0, 0.0, "ok")], {"../m": {"cameras.bin": b""}}
         )

@@ -25,8 +25,8 @@ def test_frames_round_trip(store):
     video = SyntheticVideo("drive one.mp4")
     assert not store.has_frames(video.video_id)
     uris = [
-        store.write_frame_chunk(video.video_id, chunk, frame_rows(video, chunk))
-        for chunk in range(video.chunks)
+        store.write_frame_shard(video.video_id, shard, frame_rows(video, shard))
+        for shard in range(video.shards)
     ]
     assert not store.has_frames(video.video_id), "staged shards must stay invisible until commit"
     assert store.videos() == []
@@ -37,9 +37,9 @@ def test_frames_round_trip(store):
     assert store.video_meta(video.video_id)["fps"] == 10.0
 
     table = store.frames(video.video_id)
-    assert table.column_names == ["frame_index", "timestamp_s", "chunk_index"]
+    assert table.column_names == ["frame_index", "timestamp_s", "shard_index"]
     assert table["frame_index"].to_pylist() == list(range(video.num_frames))
-    assert table["chunk_index"].to_pylist() == [i // video.frames_per_chunk for i in range(video.num_frames)]
+    assert table["shard_index"].to_pylist() == [i // video.frames_per_shard for i in range(video.num_frames)]
 
     for frame_index in (0, 7, video.num_frames - 1):
         image = cv2.cvtColor(decode(store.read_frame(video.video_id, frame_index)), cv2.COLOR_BGR2RGB)
@@ -53,7 +53,7 @@ def test_commit_is_idempotent_and_reopen_sees_it(store, store_uri):
     video = SyntheticVideo("again")
     write_video(store, video)
     first = store.commit_frames(
-        video.video_id, {"fps": 1}, [store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))]
+        video.video_id, {"fps": 1}, [store.write_frame_shard(video.video_id, 0, frame_rows(video, 0))]
     )
     reopened = storage.open_store(store_uri)
     assert first == reopened.uri + f"/manifests/frames/{video.video_id}.json"
@@ -62,7 +62,7 @@ def test_commit_is_idempotent_and_reopen_sees_it(store, store_uri):
 
 
 def test_labels_round_trip(store, tmp_path):
-    videos = [SyntheticVideo("a"), SyntheticVideo("b", chunks=2)]
+    videos = [SyntheticVideo("a"), SyntheticVideo("b", shards=2)]
     for video in videos:
         write_video(store, video)
     assert store.label_versions() == [VERSION]
@@ -89,7 +89,7 @@ def test_labels_round_trip(store, tmp_path):
     assert store.read_mask(video.video_id, VERSION, 3) is None
     assert store.label_summary(video.video_id, VERSION)["frames"] == video.num_frames
     models = store.models(video.video_id, VERSION)
-    assert sorted(models) == [model_name(chunk, chunk) for chunk in range(3)]
+    assert sorted(models) == [model_name(shard, shard) for shard in range(3)]
     assert models[model_name(1, 1)]["images.bin"] == b"images.bin:1"
 
     out = tmp_path / "export"
@@ -121,7 +121,7 @@ def test_labels_round_trip(store, tmp_path):
 
 
 def test_versions_complete_and_ordered(store):
-    a, b = SyntheticVideo("a", chunks=1), SyntheticVideo("b", chunks=1)
+    a, b = SyntheticVideo("a", shards=1), SyntheticVideo("b", shards=1)
     write_video(store, a, "old")
     write_video(store, b, "old")
     write_video(store, a, "new")
@@ -137,13 +137,13 @@ def test_versions_complete_and_ordered(store):
 
 
 def test_same_version_with_other_config_is_refused(local_store):
-    video = SyntheticVideo("c", chunks=1)
+    video = SyntheticVideo("c", shards=1)
     write_video(local_store, video)
-    uri = local_store.write_label_chunk(video.video_id, "v2", 0, label_rows(video, 0), {})
+    uri = local_store.write_unit_labels(video.video_id, "v2", 0, label_rows(video, 0), {})
     local_store.commit_labels(video.video_id, "v2", {"x": 1}, {}, [uri])
-    other = SyntheticVideo("d", chunks=1)
+    other = SyntheticVideo("d", shards=1)
     write_video(local_store, other)
-    uri = local_store.write_label_chunk(other.video_id, "v2", 0, label_rows(other, 0), {})
+    uri = local_store.write_unit_labels(other.video_id, "v2", 0, label_rows(other, 0), {})
     with pytest.raises(InputError, match="different config"):
         local_store.commit_labels(other.video_id, "v2", {"x": 2}, {}, [uri])
 
@@ -152,14 +152,14 @@ def test_bad_inputs_raise_input_error(local_store):
     video = SyntheticVideo("e")
     rows = frame_rows(video, 0)
     with pytest.raises(InputError, match="not JPEG or PNG"):
-        local_store.write_frame_chunk(video.video_id, 0, [{**rows[0], "image": b"jpeg?"}])
+        local_store.write_frame_shard(video.video_id, 0, [{**rows[0], "image": b"jpeg?"}])
     with pytest.raises(InputError, match="given twice"):
-        local_store.write_frame_chunk(video.video_id, 0, rows + rows[:1])
-    first = local_store.write_frame_chunk(video.video_id, 0, rows)
-    overlapping = local_store.write_frame_chunk(video.video_id, 1, rows[-2:])
-    with pytest.raises(InputError, match="in chunks 0 and 1"):
+        local_store.write_frame_shard(video.video_id, 0, rows + rows[:1])
+    first = local_store.write_frame_shard(video.video_id, 0, rows)
+    overlapping = local_store.write_frame_shard(video.video_id, 1, rows[-2:])
+    with pytest.raises(InputError, match="in shards 0 and 1"):
         local_store.commit_frames(video.video_id, {}, [first, overlapping])
-    with pytest.raises(InputError, match="no chunks"):
+    with pytest.raises(InputError, match="no shards"):
         local_store.commit_frames(video.video_id, {}, [])
     with pytest.raises(InputError, match="no frames for video"):
         local_store.frames(video.video_id)
@@ -181,7 +181,7 @@ def test_bad_uri(uri):
 
 def test_corrupt_shard_read_raises_input_error(tmp_path):
     store = storage.open_store(tmp_path / "store")
-    video = SyntheticVideo("f", chunks=1)
+    video = SyntheticVideo("f", shards=1)
     write_video(store, video)
     shard = next((tmp_path / "store" / "frames" / video.video_id).glob("*.parquet"))
     shard.write_bytes(b"garbage" * 10)
@@ -204,4 +204,4 @@ def test_shards_are_plain_parquet_with_hf_image_features(tmp_path):
     assert metadata.num_row_groups == metadata.num_rows <= 32, "one sample per row group"
     labels = pq.read_table(labels_file)
     assert labels["mask"][0].as_py()["bytes"] == png(video.mask(0))
-    assert json.loads(labels["extra"][0].as_py()) == {"chunk": 0}
+    assert json.loads(labels["extra"][0].as_py()) == {"shard": 0}

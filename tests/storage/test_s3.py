@@ -34,14 +34,14 @@ def test_put_once_is_enforced_by_the_server(s3_endpoint):
 
 
 def test_racing_commits_of_one_video_keep_the_first(s3_endpoint):
-    """Two writers (separate clients) commit the same video with different chunks: one wins whole."""
+    """Two writers (separate clients) commit the same video with different shards: one wins whole."""
     uri = f"s3://{BUCKET}/race/store"
     first, second = (storage.open_store(uri, s3_options(s3_endpoint)) for _ in range(2))
-    video = SyntheticVideo("race", chunks=2)
-    first_chunks = [first.write_frame_chunk(video.video_id, c, frame_rows(video, c)) for c in range(2)]
-    second_chunks = [second.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))]
-    assert first.commit_frames(video.video_id, {"writer": 1}, first_chunks) == second.commit_frames(
-        video.video_id, {"writer": 2}, second_chunks
+    video = SyntheticVideo("race", shards=2)
+    first_shards = [first.write_frame_shard(video.video_id, c, frame_rows(video, c)) for c in range(2)]
+    second_shards = [second.write_frame_shard(video.video_id, 0, frame_rows(video, 0))]
+    assert first.commit_frames(video.video_id, {"writer": 1}, first_shards) == second.commit_frames(
+        video.video_id, {"writer": 2}, second_shards
     )
     reader = storage.open_store(uri, s3_options(s3_endpoint))
     assert reader.video_meta(video.video_id)["writer"] == 1
@@ -53,15 +53,15 @@ def test_s3_gc_and_labels(s3_endpoint):
     store = storage.open_store(f"s3://{BUCKET}/gc/store", s3_options(s3_endpoint))
     video = SyntheticVideo("s3")
     write_video(store, video)
-    orphan = store.write_label_chunk(video.video_id, VERSION, 9, label_rows(video, 0), {})
+    orphan = store.write_unit_labels(video.video_id, VERSION, 9, label_rows(video, 0), {})
     assert gc(store, older_than_s=0) == [orphan]
     assert verify(store) == []
     manifest = json.loads(store.backend.get(f"manifests/labels/{VERSION}/{video.video_id}.json"))
-    assert [shard["chunk_index"] for shard in manifest["shards"]] == [0, 1, 2]
+    assert [shard["unit_index"] for shard in manifest["shards"]] == [0, 1, 2]
 
 
 def _commit_after_barrier(uri: str, options: dict, writer: int, barrier, results) -> None:
-    """One of two racing writers: stage its own chunks, wait for the other, commit at once."""
+    """One of two racing writers: stage its own shards, wait for the other, commit at once."""
     import logging
 
     messages: list[str] = []
@@ -73,10 +73,10 @@ def _commit_after_barrier(uri: str, options: dict, writer: int, barrier, results
     logging.getLogger("storage").addHandler(Collect())
     logging.getLogger("storage").setLevel(logging.INFO)
     store = storage.open_store(uri, options)
-    video = SyntheticVideo("barrier", chunks=2)
-    frames = [store.write_frame_chunk(video.video_id, c, frame_rows(video, c)) for c in range(2)]
+    video = SyntheticVideo("barrier", shards=2)
+    frames = [store.write_frame_shard(video.video_id, c, frame_rows(video, c)) for c in range(2)]
     labels = [
-        store.write_label_chunk(
+        store.write_unit_labels(
             video.video_id,
             VERSION,
             c,
@@ -108,7 +108,7 @@ def test_two_processes_racing_one_commit_exactly_one_wins(s3_endpoint):
         process.join(timeout=60)
         assert process.exitcode == 0
     reader = storage.open_store(uri, options)
-    video = SyntheticVideo("barrier", chunks=2)
+    video = SyntheticVideo("barrier", shards=2)
     winner = reader.label_summary(video.video_id, VERSION)["writer"]
     loser = 3 - winner
     assert reports[winner] == [] and len(reports[loser]) == 2  # the loser logged both lost creates

@@ -11,7 +11,7 @@ import pytest
 import storage
 from ghost_tasks.errors import InputError
 from ghost_tasks.qc import summarize
-from storage.maintenance import export, info
+from storage.maintenance import export, info, verify
 from storage.names import model_name
 from storage.schema import (
     EXPORT_COLUMNS,
@@ -28,7 +28,7 @@ from tests.storage.synthetic import VERSION, SyntheticVideo, frame_rows, png, wr
 
 def test_readers_and_export_take_their_columns_from_the_schema(tmp_path):
     store = storage.open_store(tmp_path / "store")
-    video = SyntheticVideo("schema", chunks=1)
+    video = SyntheticVideo("schema", shards=1)
     write_video(store, video)
     assert store.labels(VERSION).schema == LABELS_TABLE_SCHEMA
     rows = store.label_rows(video.video_id, VERSION)
@@ -59,8 +59,8 @@ def test_rows_are_label_rows_and_the_keyframe_goes_to_extra():
         encode_labels("v", VERSION, 0, rows, None, ShardConfig())
 
 
-def test_model_names_are_chunk_dash_model():
-    """The stored name of chunk 3's model 1 (existing stores hold these names)."""
+def test_model_names_are_shard_dash_model():
+    """The stored name of shard 3's model 1 (existing stores hold these names)."""
     assert model_name(3, 1) == "3-1"
     with pytest.raises(InputError):
         model_name(0, -1)
@@ -68,13 +68,52 @@ def test_model_names_are_chunk_dash_model():
 
 def test_store_info_and_labeling_qc_report_one_yield(tmp_path):
     store = storage.open_store(tmp_path / "store")
-    video = SyntheticVideo("yield", chunks=1)
-    frames = store.write_frame_chunk(video.video_id, 0, frame_rows(video, 0))
+    video = SyntheticVideo("yield", shards=1)
+    frames = store.write_frame_shard(video.video_id, 0, frame_rows(video, 0))
     store.commit_frames(video.video_id, {}, [frames])
     statuses = ["ok", "ok", "null", "no_future", "stationary"]
     rows = [LabelRow(frame_index=i, timestamp_s=i / 10, status=status) for i, status in enumerate(statuses)]
-    labels = store.write_label_chunk(video.video_id, VERSION, 0, rows)
+    labels = store.write_unit_labels(video.video_id, VERSION, 0, rows)
     store.commit_labels(video.video_id, VERSION, {}, {}, [labels])
     counts = {status: statuses.count(status) for status in set(statuses)}
     (version,) = info(store)["label_versions"]
     assert version["yield"] == summarize(counts, {}, [])["yield"] == pytest.approx(2 / 4)
+
+
+def test_a_schema_1_store_reads_with_the_new_index_names(tmp_path):
+    """Schema 1 called both indices `chunk_index` (and a unit's description `chunk`): its
+    manifests and shard footers read as `shard_index` (frames) and `unit_index` (labels)."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from storage.shards import HEADER_KEY, INDEX_KEY, read_footer
+
+    store = storage.open_store(tmp_path / "store")
+    video = SyntheticVideo("legacy", shards=2)
+    write_video(store, video)
+    for manifest_path in (tmp_path / "store" / "manifests").rglob(f"{video.video_id}.json"):
+        manifest = json.loads(manifest_path.read_text())
+        for entry in manifest["shards"]:
+            entry["chunk_index"] = entry.pop("shard_index", None) or entry.pop("unit_index", 0)
+        manifest["schema_version"] = 1
+        manifest_path.write_text(json.dumps(manifest))
+    legacy = storage.open_store(tmp_path / "store")
+    assert legacy.frames(video.video_id)["shard_index"].to_pylist() == [
+        index // video.frames_per_shard for index in range(video.num_frames)
+    ]
+    label_entries = legacy.labels_manifest(video.video_id, VERSION)["shards"]
+    assert [entry["unit_index"] for entry in label_entries] == [0, 1]
+    assert legacy.labels(VERSION).num_rows == video.num_frames
+    assert verify(legacy) == []
+
+    header = {"schema_version": 1, "kind": "labels", "chunk_index": 3, "chunk": {"bounds": [3, 0, 0, 9, 9]}}
+    path = tmp_path / "legacy.parquet"
+    table = pa.table({"frame_index": [0]}).replace_schema_metadata(
+        {HEADER_KEY: json.dumps(header), INDEX_KEY: json.dumps({})}
+    )
+    pq.write_table(table, path)
+    footer = read_footer(pq.ParquetFile(path), "legacy shard")
+    assert (footer.header["unit_index"], footer.header["unit"]) == (3, {"bounds": [3, 0, 0, 9, 9]})
+    assert "chunk_index" not in footer.header and "chunk" not in footer.header

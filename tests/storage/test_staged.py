@@ -1,4 +1,4 @@
-"""The store decides which chunks are done (issue 9): staged shards found, checked, or refused."""
+"""The store decides which shards are done: staged shards found, checked, or refused."""
 
 from __future__ import annotations
 
@@ -17,9 +17,9 @@ BOUNDS = [1, 5, 10, 10]
 META = {"bounds": BOUNDS, "outcome": {"counts": {"ok": 4}, "camera_model": "PINHOLE"}}
 
 
-def stage(store, chunk: int = 1, meta: dict | None = META) -> str:
-    return store.write_label_chunk(
-        VIDEO.video_id, VERSION, chunk, label_rows(VIDEO, chunk), model_files(chunk), meta
+def stage(store, shard: int = 1, meta: dict | None = META) -> str:
+    return store.write_unit_labels(
+        VIDEO.video_id, VERSION, shard, label_rows(VIDEO, shard), model_files(shard), meta
     )
 
 
@@ -28,20 +28,20 @@ def local_path(uri: str) -> str:
 
 
 @pytest.mark.parametrize("kind", ["local", "memory"])
-def test_an_intact_staged_chunk_is_found_with_its_meta(kind, tmp_path, memory_uri):
+def test_an_intact_staged_shard_is_found_with_its_meta(kind, tmp_path, memory_uri):
     store = storage.open_store(str(tmp_path / "store") if kind == "local" else memory_uri)
     uri = stage(store)
-    assert store.staged_label_chunk(VIDEO.video_id, VERSION, 1, BOUNDS) == (uri, META)
+    assert store.staged_unit_labels(VIDEO.video_id, VERSION, 1, BOUNDS) == (uri, META)
 
 
-def test_other_bounds_version_video_or_chunk_are_not_this_chunk(local_store):
+def test_other_bounds_version_video_or_shard_are_not_this_shard(local_store):
     stage(local_store)
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 1, [1, 5, 10, 12]) is None
-    assert local_store.staged_label_chunk(VIDEO.video_id, "v2-test", 1, BOUNDS) is None
-    assert local_store.staged_label_chunk(SyntheticVideo("other").video_id, VERSION, 1, BOUNDS) is None
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 2, BOUNDS) is None
-    stage(local_store, chunk=2, meta=None)  # a shard without chunk meta (an older writer) is not reused
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 2, BOUNDS) is None
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 1, [1, 5, 10, 12]) is None
+    assert local_store.staged_unit_labels(VIDEO.video_id, "v2-test", 1, BOUNDS) is None
+    assert local_store.staged_unit_labels(SyntheticVideo("other").video_id, VERSION, 1, BOUNDS) is None
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 2, BOUNDS) is None
+    stage(local_store, shard=2, meta=None)  # a shard without shard meta (an older writer) is not reused
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 2, BOUNDS) is None
 
 
 def test_deleted_or_damaged_shards_are_refused_not_raised(local_store):
@@ -52,18 +52,18 @@ def test_deleted_or_damaged_shards_are_refused_not_raised(local_store):
         byte = handle.read(1)
         handle.seek(-1, os.SEEK_CUR)
         handle.write(bytes([byte[0] ^ 0xFF]))
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 1, BOUNDS) is None
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 1, BOUNDS) is None
     os.remove(path)
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 1, BOUNDS) is None
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 1, BOUNDS) is None
 
 
-def test_a_damaged_models_shard_refuses_the_chunk(local_store):
+def test_a_damaged_models_shard_refuses_the_shard(local_store):
     stage(local_store)
     models_dir = os.path.join(local_store.backend.root, "models", VERSION, VIDEO.video_id)
     [name] = os.listdir(models_dir)
     with open(os.path.join(models_dir, name), "ab") as handle:
         handle.write(b"x")
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 1, BOUNDS) is None
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 1, BOUNDS) is None
 
 
 def test_the_newest_intact_shard_wins_and_old_ones_are_left_for_gc(local_store):
@@ -72,11 +72,11 @@ def test_the_newest_intact_shard_wins_and_old_ones_are_left_for_gc(local_store):
     second = stage(local_store, meta=newer_meta)
     old = time.time() - 60
     os.utime(local_path(first), (old, old))
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 1, BOUNDS) == (second, newer_meta)
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 1, BOUNDS) == (second, newer_meta)
     expired = time.time() - GC_GRACE_S  # gc may delete it before the commit: not reused
     for uri in (first, second):
         os.utime(local_path(uri), (expired, expired))
-    assert local_store.staged_label_chunk(VIDEO.video_id, VERSION, 1, BOUNDS) is None
+    assert local_store.staged_unit_labels(VIDEO.video_id, VERSION, 1, BOUNDS) is None
 
 
 def test_relative_store_paths_resolve_against_the_working_directory(tmp_path, monkeypatch):

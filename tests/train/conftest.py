@@ -11,7 +11,7 @@ from ghost_tasks.train.synthetic import road_sample, write_synthetic_store
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # nothing here may download weights
 # One thread: on a shared 2-core machine, two OpenMP threads spin against other jobs and ran
-# the tiny training 5x slower (measured: 63 s vs 13 s).
+# the tiny training 5x slower.
 torch.set_num_threads(1)
 
 FRAME_SIZE = (320, 160)  # stored frames (width, height); training resizes to 256x128

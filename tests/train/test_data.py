@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 import torch
 
+from ghost_tasks.config import parse_size
 from ghost_tasks.errors import InputError
 from ghost_tasks.train.data import (
+    SIZE_MULTIPLE,
     ResizedSamples,
     open_training_data,
-    parse_size,
     photometric_jitter,
     split_by_video,
     to_model_input,
@@ -20,14 +21,18 @@ from ghost_tasks.train.data import (
 from tests.train.conftest import LABEL_VERSION, synthetic_frame
 
 
-def test_parse_size():
-    assert parse_size("1280x704") == (1280, 704)
-    assert parse_size(" 256X128 ") == (256, 128)
-    for bad in ("1280", "axb", "1280x720", "0x64", "-32x64"):
+def test_training_sizes_are_the_size_parsers_multiples_of_32():
+    def train_size(text):
+        return parse_size(text, native=False, multiple_of=SIZE_MULTIPLE)
+
+    assert train_size("1280x704") == (1280, 704)
+    assert train_size(" 256X128 ") == (256, 128)
+    for bad in ("1280", "axb", "1280x720", "0x64", "-32x64", "native"):
         with pytest.raises(InputError):
-            parse_size(bad)
+            train_size(bad)
     with pytest.raises(InputError, match="try 1280x704"):
-        parse_size("1280x710")
+        train_size("1280x710")
+    assert parse_size("native") is None and parse_size("1280x720") == (1280, 720)  # labeling
 
 
 def test_split_is_by_video_deterministic_and_never_empty():

@@ -1,0 +1,311 @@
+"""One pycolmap call each: extract, match, map, register the in-between frames, refit a camera.
+
+Each function takes the database and an `SfmConfig` and does what it says once; which of them
+run, and how often, is `strategy`'s decision."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from ghost_tasks.config import SfmConfig
+from ghost_tasks.errors import GhostError
+from ghost_tasks.progress import Progress, Stage
+from ghost_tasks.sfm.database import all_names, default_params, num_images, open_database
+from ghost_tasks.sfm.progress import Watcher, count_rows
+from ghost_tasks.sfm.types import Attempt
+
+logger = logging.getLogger(__name__)
+
+REFIT_MAX_ITERATIONS = 30  # bundle adjustment of an `auto` candidate on the mapped model
+REFIT_MAX_ERROR_PX = 100.0  # a refit worse than this diverged
+# Threads for the steps that are repeatable only on one thread (docs/labeling.md, "Reproducible
+# labels"): COLMAP's CPU matcher and multi-threaded Ceres sums vary with thread order.
+# Extraction keeps `num_threads`: its features are the same at any count once image ids are fixed.
+MATCH_THREADS = 1
+SOLVER_THREADS = 1
+
+
+def quiet_colmap() -> None:
+    """COLMAP logs to stderr only when ghost's own log is at DEBUG. pycolmap's mapping and
+    bundle-adjustment calls can leave COLMAP's level at INFO, so this is set again after them."""
+    import pycolmap
+
+    pycolmap.logging.minloglevel = 0 if logger.isEnabledFor(logging.DEBUG) else 2
+
+
+def device(config: SfmConfig):
+    import pycolmap
+
+    if config.device == "cuda" and not pycolmap.has_cuda:
+        raise GhostError("--device cuda needs pycolmap-cuda12 (pip install 'ghost[cuda]')")
+    use_cuda = config.device == "cuda" or (config.device == "auto" and pycolmap.has_cuda)
+    return pycolmap.Device.cuda if use_cuda else pycolmap.Device.cpu
+
+
+def extract_features(
+    database: Path,
+    image_dir: Path,
+    image_names: list[str],
+    config: SfmConfig,
+    progress: Progress | None = None,
+) -> None:
+    import pycolmap
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "SIMPLE_RADIAL"  # replaced by set_camera; keypoints do not depend on it
+    reader.default_focal_length_factor = config.focal_length_factor
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.sift.max_num_features = config.max_num_features
+    extraction.sift.first_octave = config.first_octave
+    extraction.num_threads = config.num_threads
+    # Image ids in name order, before extracting: the extractor's threads would number images
+    # in the order they finish, and the mapper breaks ties by id (docs/labeling.md, "Reproducible").
+    pycolmap.Database.open(database).close()
+    pycolmap.import_images(database, image_dir, pycolmap.CameraMode.SINGLE, list(image_names), reader)
+    with Watcher(progress, Stage.EXTRACT, len(image_names), count_rows(database, "keypoints")):
+        pycolmap.extract_features(
+            database,
+            image_dir,
+            image_names=list(image_names),
+            camera_mode=pycolmap.CameraMode.SINGLE,
+            reader_options=reader,
+            extraction_options=extraction,
+            device=device(config),
+        )
+
+
+def match(database: Path, config: SfmConfig, progress: Progress | None = None) -> None:
+    import pycolmap
+
+    with open_database(database) as db:
+        db.clear_matches()
+        db.clear_two_view_geometries()
+        num_images = db.num_images()
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.sift.max_ratio = config.max_ratio
+    matching.num_threads = MATCH_THREADS
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap = config.overlap
+    pairing.quadratic_overlap = config.quadratic_overlap
+    pairing.num_threads = MATCH_THREADS
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.min_num_inliers = config.min_num_inliers
+    verification.ransac.random_seed = config.random_seed
+    # Pairs the sequential matcher will try: each frame with its `overlap` successors.
+    pairs = sum(min(config.overlap, num_images - 1 - index) for index in range(num_images))
+    with Watcher(progress, Stage.MATCH, max(pairs, 1), count_rows(database, "two_view_geometries")):
+        pycolmap.match_sequential(
+            database,
+            matching_options=matching,
+            pairing_options=pairing,
+            verification_options=verification,
+            device=device(config),
+        )
+
+
+def mapped_names(database: Path, config: SfmConfig) -> list[str]:
+    """The frames the mapper reconstructs: every `map_every`-th in order, and the last one, so
+    the model spans the unit; `register_between` adds the others (incremental mapper, units of
+    at least `map_every_from` frames)."""
+    names = all_names(database)
+    thinned = config.mapper == "incremental" and len(names) >= config.map_every_from
+    step = config.map_every if thinned else 1
+    mapped = names[::step]
+    if names and mapped[-1] != names[-1]:
+        mapped.append(names[-1])
+    return mapped
+
+
+def map_frames(
+    database: Path,
+    image_dir: Path,
+    out_dir: Path,
+    config: SfmConfig,
+    relaxed: bool,
+    fixed: bool,
+    progress: Progress | None = None,
+) -> Attempt:
+    import pycolmap
+
+    mapped = mapped_names(database, config)
+    thinned = len(mapped) < num_images(database)
+    if config.mapper == "global":
+        options = pycolmap.GlobalPipelineOptions()
+        options.num_threads = SOLVER_THREADS
+        options.random_seed = config.random_seed
+        options.min_model_size = config.min_model_frames
+        if fixed:
+            options.mapper.bundle_adjustment.refine_focal_length = False
+            options.mapper.bundle_adjustment.refine_extra_params = False
+        with Watcher(progress, Stage.MAP, len(mapped), lambda: 0):
+            reconstructions = pycolmap.global_mapping(database, image_dir, out_dir, options)
+    else:
+        options = pycolmap.IncrementalPipelineOptions()
+        options.num_threads = SOLVER_THREADS
+        options.random_seed = config.random_seed
+        options.min_model_size = config.min_model_frames
+        options.mapper.num_threads = SOLVER_THREADS
+        options.mapper.random_seed = config.random_seed
+        options.ba_global_frames_ratio = config.ba_global_frames_ratio
+        options.ba_global_points_ratio = config.ba_global_points_ratio
+        options.ba_global_max_num_iterations = config.ba_global_max_iterations
+        options.mapper.ba_global_ignore_redundant_points3D = config.ba_global_ignore_redundant_points
+        if thinned:
+            options.image_names = mapped
+        if relaxed:
+            options.mapper.init_min_tri_angle = config.relaxed_init_min_tri_angle
+            options.mapper.init_max_forward_motion = config.relaxed_init_max_forward_motion
+            options.mapper.init_min_num_inliers = config.relaxed_init_min_num_inliers
+        if fixed:
+            options.ba_refine_focal_length = False
+            options.ba_refine_extra_params = False
+            options.mapper.abs_pose_refine_focal_length = False
+            options.mapper.abs_pose_refine_extra_params = False
+        registered = [0]
+
+        def next_image() -> None:  # called by the mapper after each registration
+            registered[0] += 1
+
+        # The initial pair registers two frames before the first next-image call.
+        with Watcher(progress, Stage.MAP, len(mapped), lambda: registered[0] + 2 if registered[0] else 0):
+            reconstructions = pycolmap.incremental_mapping(
+                database, image_dir, out_dir, options, next_image_callback=next_image
+            )
+    quiet_colmap()
+    reconstructions = {
+        key: rec for key, rec in reconstructions.items() if rec.num_reg_images() >= config.min_model_frames
+    }
+    registered = sum(rec.num_reg_images() for rec in reconstructions.values())
+    errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
+    return Attempt(
+        reconstructions,
+        registered,
+        float(np.mean(errors)) if errors else float("inf"),
+        (),
+        config.map_every if thinned else 1,
+    )
+
+
+def register_between(database: Path, attempt: Attempt, config: SfmConfig) -> tuple[Attempt, str | None]:
+    """Register the frames the mapper left out (`map_every`) to its models by PnP, camera fixed.
+
+    Each goes to the largest model that takes it (pycolmap's IncrementalMapper: 2D-3D matches
+    through its mapped neighbours, RANSAC, pose refinement) and triangulates its own points; then
+    one global bundle adjustment over all frames (`adjust_after_register`)."""
+    import pycolmap
+
+    quiet_colmap()
+    mapped = set(mapped_names(database, replace(config, map_every=attempt.map_every)))
+    with open_database(database) as db:
+        skipped = sorted(image.image_id for image in db.read_all_images() if image.name not in mapped)
+        if not skipped or not attempt.reconstructions:
+            return attempt, None
+        pipeline = pycolmap.IncrementalPipelineOptions()
+        pipeline.num_threads = SOLVER_THREADS  # its global BA's; COLMAP's default: every core
+        options = pipeline.get_mapper()
+        options.abs_pose_refine_focal_length = False  # one camera per video: a frame does not move it
+        options.abs_pose_refine_extra_params = False
+        options.num_threads = SOLVER_THREADS
+        options.random_seed = config.random_seed
+        triangulation = pipeline.get_triangulation()
+        remaining = list(skipped)
+        for reconstruction in sorted(attempt.reconstructions.values(), key=lambda rec: -rec.num_reg_images()):
+            # The mapper checks the model's camera against the database's (an `auto` refit changes it).
+            for camera in reconstruction.cameras.values():
+                db.update_camera(camera)
+            cache = pycolmap.DatabaseCache.create(db, pycolmap.DatabaseCacheOptions())  # outlives mapper
+            mapper = pycolmap.IncrementalMapper(cache)
+            mapper.begin_reconstruction(reconstruction)
+            left = []
+            for image_id in remaining:
+                if mapper.register_next_image(options, image_id):
+                    # The road just ahead moves fastest through the frame, so its points are mostly
+                    # tracked between neighbouring frames: triangulate them (the height needs them).
+                    mapper.triangulate_image(triangulation, image_id)
+                else:
+                    left.append(image_id)
+            remaining = left
+            if config.adjust_after_register:
+                adjust_mapper_globally(mapper, pipeline, options, config)
+            mapper.end_reconstruction(False)
+    registered = len(skipped) - len(remaining)
+    note = (
+        f"mapped 1 frame in {attempt.map_every}; registered {registered}/{len(skipped)} "
+        "in-between frames to the model by PnP"
+    )
+    logger.info(note)
+    errors = [rec.compute_mean_reprojection_error() for rec in attempt.reconstructions.values()]
+    return replace(
+        attempt, registered=attempt.registered + registered, reprojection_error=float(np.mean(errors))
+    ), note
+
+
+def adjust_mapper_globally(mapper, pipeline, options, config: SfmConfig) -> None:
+    """One global bundle adjustment over the mapped and the registered frames together, with the
+    mapper's own global-BA settings: the thinned model's tracks are half as long."""
+    pipeline.ba_global_max_num_iterations = config.ba_global_max_iterations
+    pipeline.ba_refine_focal_length = config.intrinsics is None
+    pipeline.ba_refine_extra_params = config.intrinsics is None
+    options.ba_global_ignore_redundant_points3D = config.ba_global_ignore_redundant_points
+    ba_options = pipeline.get_global_bundle_adjustment()
+    ba_options.print_summary = False
+    mapper.adjust_global_bundle(options, ba_options)
+
+
+def refit(attempt: Attempt, model_name: str) -> Attempt:
+    """The same poses and points under another camera model, refined by bundle adjustment."""
+    import pycolmap
+
+    options = pycolmap.BundleAdjustmentOptions()
+    options.ceres.solver_options.num_threads = SOLVER_THREADS  # COLMAP's default: every core
+    options.refine_focal_length = True
+    options.refine_extra_params = True
+    options.refine_principal_point = False
+    options.print_summary = False
+    # From another model's poses the fit converges within a few 0.01 px by then, well short of
+    # a full solve's iterations; a candidate that is still worse is not the lens.
+    options.ceres.solver_options.max_num_iterations = REFIT_MAX_ITERATIONS
+    reconstructions = {}
+    for key, reconstruction in attempt.reconstructions.items():
+        refit = pycolmap.Reconstruction(reconstruction)
+        for camera_id, camera in reconstruction.cameras.items():
+            params = default_params(
+                model_name, float(camera.mean_focal_length()), camera.width, camera.height
+            )
+            replacement = pycolmap.Camera(
+                model=model_name, width=camera.width, height=camera.height, params=list(params)
+            )
+            replacement.camera_id = camera_id
+            refit.cameras[camera_id] = replacement
+        adjust_reconstruction(refit, options)
+        reconstructions[key] = refit
+    errors = [rec.compute_mean_reprojection_error() for rec in reconstructions.values()]
+    error = float(np.mean(errors)) if errors else float("inf")
+    # A refit that diverged (seen once: 1e152 px on a straight road) is simply not this lens.
+    return Attempt(
+        reconstructions,
+        attempt.registered,
+        error if error < REFIT_MAX_ERROR_PX else float("inf"),
+        (),
+        attempt.map_every,
+    )
+
+
+def adjust_reconstruction(reconstruction, options) -> None:
+    """What `pycolmap.bundle_adjustment` does (all registered images, two poses fix the gauge),
+    without its controller, which turns COLMAP's INFO log back on and prints a heading."""
+    import pycolmap
+
+    config = pycolmap.BundleAdjustmentConfig()
+    image_ids = reconstruction.reg_image_ids()
+    for image_id in image_ids:
+        config.add_image(image_id)
+    if len(image_ids) >= 2:
+        config.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    pycolmap.ObservationManager(reconstruction).filter_observations_with_negative_depth()
+    pycolmap.create_default_bundle_adjuster(options, config, reconstruction).solve()
+    reconstruction.update_point_3d_errors()
