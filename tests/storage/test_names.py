@@ -103,3 +103,18 @@ def test_bad_label_version_and_shard_index(tmp_path):
         store.write_unit_labels(
             video.video_id, "v1", 0, [LabelRow(0, 0.0, "ok")], {"../m": {"cameras.bin": b""}}
         )
+
+
+def test_a_video_keeps_its_id_across_releases():
+    """Ids name content and sampling; a store written by an earlier release must find its videos
+    again (the values below are the ids that release gave this content)."""
+    from ghost_tasks.config import FramesConfig
+    from storage.names import video_id_of
+
+    content = "0" * 64
+    assert video_id_of(content, FramesConfig().sampling(), "clip.mp4") == "clip-cc683b2b97aca3d4"
+    assert (
+        video_id_of(content, FramesConfig(image_format="png").sampling(), "clip.mp4")
+        == "clip-93db91b21407843c"
+    )
+    assert video_id_of(content, FramesConfig(fps=5.0).sampling(), "clip.mp4") != "clip-cc683b2b97aca3d4"

@@ -205,3 +205,28 @@ def test_shards_are_plain_parquet_with_hf_image_features(tmp_path):
     labels = pq.read_table(labels_file)
     assert labels["mask"][0].as_py()["bytes"] == png(video.mask(0))
     assert json.loads(labels["extra"][0].as_py()) == {"shard": 0}
+
+
+@pytest.mark.parametrize("image_format, signature", [("jpeg", b"\xff\xd8\xff"), ("png", b"\x89PNG")])
+def test_the_frame_writer_encodes_frames_and_cuts_a_shard_every_frames_per_shard(
+    tmp_path, image_format, signature
+):
+    from storage.shards import ShardConfig
+
+    store = storage.open_store(tmp_path / "store", config=ShardConfig(frames_per_shard=4))
+    writer = store.frame_writer("writer-0123456789abcdef", image_format, jpeg_quality=95)
+    frames = [np.full((24, 32, 3), 20 * index, np.uint8) for index in range(10)]
+    for index, image in enumerate(frames):
+        writer.add(index, index / 10, image)
+    shard_uris = writer.close()
+    assert len(shard_uris) == 3
+    store.commit_frames("writer-0123456789abcdef", {}, shard_uris)
+    table = store.frames("writer-0123456789abcdef")
+    assert table["shard_index"].to_pylist() == [0, 0, 0, 0, 1, 1, 1, 1, 2, 2]
+    for index, image in enumerate(frames):
+        data = store.read_frame("writer-0123456789abcdef", index)
+        assert data.startswith(signature)
+        decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        assert np.abs(decoded.astype(int) - image).max() <= (0 if image_format == "png" else 2)
+    with pytest.raises(InputError, match="frame format must be one of jpeg, png"):
+        store.frame_writer("writer-0123456789abcdef", "webp").add(0, 0.0, frames[0])
