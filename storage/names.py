@@ -47,7 +47,7 @@ def resolve_store_uri(uri: str | None = None) -> str:
 # A writer stages shards for as long as labelling a video takes (hours for long videos);
 # gc leaves younger unreferenced shards alone so it never deletes a live writer's work.
 GC_GRACE_S = 86400.0
-SCHEMA_VERSION = 2  # bump when a shard or manifest field changes meaning (docs/store.md: history)
+SCHEMA_VERSION = 2  # bump when a shard or manifest field changes meaning (docs/store.md, "Schema")
 STORE_MARKER = "ghost-store.json"
 TEMP_TAG = ".tmp-"  # temp files are "<final name>.tmp-<pid>-<random>", removed by gc
 

@@ -26,7 +26,9 @@ IMAGE_TYPE = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
 SHARD_INDEX = "shard_index"
 UNIT_INDEX = "unit_index"
 INDEX_OF_KIND = {"frames": SHARD_INDEX, "labels": UNIT_INDEX, "models": UNIT_INDEX}
-LEGACY_INDEX = "chunk_index"  # schema 1's one name for both; readers rename it (`upgrade_index`)
+# Schema 1 called both numbers `chunk_index` and a unit's description `chunk`; readers rename them.
+LEGACY_INDEX = "chunk_index"
+LEGACY_UNIT = "chunk"
 
 FRAME_SCHEMA = pa.schema(
     [
@@ -94,11 +96,12 @@ LABELS_TABLE_SCHEMA = pa.schema(
 
 
 def upgrade_index(record: dict, kind: str) -> dict:
-    """A schema-1 footer header or manifest entry with its index under this schema's name."""
-    if LEGACY_INDEX in record and INDEX_OF_KIND[kind] not in record:
-        record = dict(record)
-        record[INDEX_OF_KIND[kind]] = record.pop(LEGACY_INDEX)
-    return record
+    """A schema-1 footer header or manifest entry under this schema's names (`LEGACY_*`)."""
+    upgraded = dict(record)
+    for old, new in ((LEGACY_INDEX, INDEX_OF_KIND[kind]), (LEGACY_UNIT, "unit")):
+        if old in upgraded and new not in upgraded:
+            upgraded[new] = upgraded.pop(old)
+    return upgraded
 
 
 KEYFRAME = "keyframe"  # `extra` key: the frame whose SfM pose this frame shares

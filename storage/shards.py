@@ -390,7 +390,5 @@ def read_footer(parquet_file: pq.ParquetFile, what: str) -> ShardFooter:
         )
     if header.get("kind") in INDEX_OF_KIND:
         header = upgrade_index(header, header["kind"])
-        if "chunk" in header and "unit" not in header:  # schema 1's name of the unit description
-            header["unit"] = header.pop("chunk")
     first_group = metadata.row_group(0).num_rows if metadata.num_row_groups else 1
     return ShardFooter(header, index, metadata.num_rows, max(1, first_group))

@@ -64,7 +64,8 @@ def extract_features(
     extraction.num_threads = config.num_threads
     # Image ids in name order, before extracting: the extractor's threads would number images
     # in the order they finish, and the mapper breaks ties by id (docs/labeling.md, "Reproducible").
-    pycolmap.Database.open(database).close()
+    with open_database(database):  # created empty first
+        pass
     pycolmap.import_images(database, image_dir, pycolmap.CameraMode.SINGLE, list(image_names), reader)
     with Watcher(progress, Stage.EXTRACT, len(image_names), count_rows(database, "keypoints")):
         pycolmap.extract_features(
