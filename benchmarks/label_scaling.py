@@ -3,7 +3,8 @@
 Each case runs in its own process (so peak RSS is that case's) through the product path
 (ingest -> `label_units`, `--workers` units at a time -> commit), with its scratch folder
 watched for its peak size:
-- synthetic clips of 150, 300, 600, 1200 frames (640x360) at the default unit length, each
+- synthetic clips of 150, 300, 600, 1200 frames (`--synth-size`, by default ghost label's
+  1280x720) at the default unit length, each
   its own road (the renderer centres its turn on the clip's travel); with `--same-road` every
   shorter case is instead the longest clip cut into consecutive videos of that length, so
   both sides label the very same frames and only the video length differs;
@@ -47,6 +48,7 @@ from benchmarks.common import (
     synthetic_clip,
     write_json,
 )
+from ghost_tasks.config import LabelConfig, format_size, parse_size
 from ghost_tasks.settings import UNIT_WORKERS
 
 
@@ -56,7 +58,6 @@ def run_case(case: dict) -> dict:
     `case`: kind ("synthetic" | "kitti"), frames, unit_frames (0: default), threads,
     image_format, and for synthetic cases the source (a video or image folder) and the rendered
     clip whose masks are its truth, frame `start` of the source being the case's frame 0."""
-    from ghost_tasks.config import LabelConfig
     from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_units
 
     base = LabelConfig()
@@ -211,19 +212,19 @@ def in_subprocess(case: dict) -> dict:
 
 
 def synthetic_rows(
-    lengths: list[int], same_road: bool, work: Path, common_case: dict, cache: Path | None
+    lengths: list[int], same_road: bool, work: Path, common_case: dict, cache: Path | None, shape: dict
 ) -> list[tuple[str, dict]]:
     """One row per clip length: its own rendered road, or (`same_road`) pieces of the longest."""
     rows = []
     if not same_road:
         for frames in lengths:
-            clip = synthetic_clip(work / f"clip{frames}", cache, frames=frames)
+            clip = synthetic_clip(work / f"clip{frames}", cache, frames=frames, **shape)
             case = common_case | {"source": str(clip / "video.mp4"), "truth": str(clip)}
             rows.append((f"synthetic {frames}", in_subprocess(case | {"frames": frames, "start": 0})))
             show(*rows[-1])  # as each case ends: a later case that dies does not take it along
         return rows
     longest = max(lengths)
-    clip = synthetic_clip(work / f"clip{longest}", cache, frames=longest)
+    clip = synthetic_clip(work / f"clip{longest}", cache, frames=longest, **shape)
     for frames in lengths:
         pieces = []
         for start in range(0, longest - frames + 1, frames):
@@ -269,6 +270,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--synth-frames", default="150,300,600,1200")
     parser.add_argument(
+        "--synth-size",
+        default=format_size(LabelConfig().frames.size),
+        help="rendered clips' WxH, labeled at that size (default: ghost label's, %(default)s)",
+    )
+    parser.add_argument(
         "--synth-unit", type=int, default=0, help="unit length for the synthetic clips (0: default)"
     )
     parser.add_argument(
@@ -303,9 +309,11 @@ def main() -> None:
         "image_format": args.frame_format,
     }
     lengths = [int(value) for value in args.synth_frames.split(",") if value]
+    size = parse_size(args.synth_size)
+    shape = dict(zip(("width", "height"), size)) if size else {}
     with tempfile.TemporaryDirectory() as scratch:
         for _name, row in synthetic_rows(
-            lengths, args.same_road, Path(scratch), common_case | {"kind": "synthetic"}, args.clips
+            lengths, args.same_road, Path(scratch), common_case | {"kind": "synthetic"}, args.clips, shape
         ):
             results["synthetic"].append(row)
     for unit in [int(value) for value in args.kitti_units.split(",") if value]:

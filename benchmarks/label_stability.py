@@ -39,10 +39,12 @@ from benchmarks.common import (
     SWEEP,
     UDACITY,
     add_json_argument,
+    add_sfm_argument,
     clip_truth,
     command,
     kitti_folder,
     kitti_truth,
+    sfm_overrides,
     store_lane_scores,
     store_masks,
     store_scores,
@@ -117,12 +119,17 @@ def stage_digests(store_uri: str) -> dict:
     }
 
 
-def run_once(source: str, store_uri: str) -> float:
+def run_once(source: str, store_uri: str, sfm: dict | None = None) -> float:
+    """`ghost label`'s defaults, with `sfm` (SfmConfig fields) changed where a lever is measured."""
+    from dataclasses import replace
+
     from ghost_tasks.pipeline import label_video
     from ghost_tasks.settings import label_config
 
+    config = label_config({})
+    config = replace(config, sfm=replace(config.sfm, **(sfm or {})))
     started = time.perf_counter()
-    label_video(source, store_uri, label_config({}))
+    label_video(source, store_uri, config)
     return time.perf_counter() - started
 
 
@@ -133,13 +140,13 @@ def spread(values: list[float]) -> dict:
     return {"min": min(values), "median": statistics.median(values), "max": max(values)}
 
 
-def measure_clip(name: str, runs: int, work: Path, frames: int = 0) -> dict:
+def measure_clip(name: str, runs: int, work: Path, frames: int = 0, sfm: dict | None = None) -> dict:
     source, scoring = clip_source(name, work, frames)
     results, first_masks = [], None
     for run in range(runs):
         store = work / "stores" / name / f"run{run}"
         shutil.rmtree(store, ignore_errors=True)
-        seconds = run_once(source, str(store))
+        seconds = run_once(source, str(store), sfm)
         row = {"seconds": seconds, "digests": stage_digests(str(store))}
         if "truth" in scoring:
             row |= store_scores(str(store), scoring["truth"])
@@ -229,6 +236,7 @@ def main() -> None:
     parser.add_argument(
         "--frames", type=int, default=0, help="render each synthetic clip this long (smoke runs; 0: its own)"
     )
+    add_sfm_argument(parser)
     add_json_argument(parser, __file__)
     args = parser.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -242,7 +250,10 @@ def main() -> None:
         clips = [clip for clip in json.loads(args.json.read_text())["clips"] if clip["clip"] not in names]
     for name in names:
         print(f"{name}:", flush=True)
-        clips.append(measure_clip(name, args.runs, args.work, args.frames) | {"command": command()})
+        clips.append(
+            measure_clip(name, args.runs, args.work, args.frames, sfm_overrides(args))
+            | {"command": command()}
+        )
         # The clips kept from the file were measured by earlier commands: it records each of them.
         commands = list(dict.fromkeys(clip["command"] for clip in clips if "command" in clip))
         write_json(

@@ -171,46 +171,74 @@ def render_label_stability(data: dict) -> Lines:
 
 
 def render_label_speed(data: dict) -> Lines:
-    """Per clip set: each factory/bare pair side by side, and the ratio of the medians."""
+    """Per clip set: each variant's runs (stages, CPU, IoU, label digest), the bare recipe's runs,
+    and each variant's ratio of medians to the bare recipe measured in the same process."""
     lines: Lines = []
     for name in ("synthetic", "kitti_03"):
         part = data.get(name)
         if not isinstance(part, dict):
             continue
         rows = []
-        for index, (factory, bare) in enumerate(zip(part["factory_runs"], part["bare_runs"]), 1):
+        for variant, result in part["variants"].items():
+            for index, run in enumerate(result["runs"], 1):
+                stages = run.get("stages_s", {})
+                counts = run.get("counts", {})
+                rows.append(
+                    [
+                        f"`{variant}`",
+                        index,
+                        num(run["seconds"], ".1f"),
+                        num(run.get("seconds_per_frame"), ".3f"),
+                        num(run.get("cpu_seconds_per_frame"), ".3f"),
+                        " / ".join(num(stages.get(stage), ".1f") for stage in SPEED_STAGES),
+                        f"{counts.get('ok', '-')} ok of {run.get('frames', '-')}",
+                        f"{num(run.get('mean_iou'))} ({num(run.get('p10_iou'))})",
+                        f"`{run.get('label_digest', '-')}`",
+                    ]
+                )
+        for index, bare in enumerate(part.get("bare_runs", []), 1):
             stages = bare.get("stages_s", {})
-            counts = factory.get("counts", {})
             rows.append(
                 [
+                    "bare recipe",
                     index,
-                    num(factory["seconds"], ".1f"),
-                    f"{counts.get('ok', '-')} ok of {factory.get('frames', '-')}",
-                    f"{num(factory.get('mean_iou'))} ({num(factory.get('p10_iou'))})",
                     num(bare["seconds"], ".1f"),
-                    " / ".join(num(stages.get(stage), ".1f") for stage in ("extract", "match", "map")),
-                    bare.get("registered_largest_model", "-"),
-                    num(factory["seconds"] / bare["seconds"], ".2f") + "x",
+                    "-",
+                    "-",
+                    " / ".join(num(stages.get(stage), ".1f") for stage in SPEED_STAGES),
+                    f"{bare.get('registered_largest_model', '-')} in the largest model",
+                    "-",
+                    "-",
                 ]
             )
-        lines += [f"**{name}**: `ghost label` against the bare paper recipe on the same frames.", ""]
+        lines += [
+            f"**{name}**: `ghost label` (and its levers) against the bare paper recipe on the same frames.",
+            "",
+        ]
         lines += table(
             [
-                "pair",
-                "`ghost label` s",
+                "run of",
+                "#",
+                "s",
+                "s/frame",
+                "CPU s/frame",
+                " / ".join(SPEED_STAGES) + " s",
                 "statuses",
                 "IoU (p10)",
-                "bare recipe s",
-                "extract / match / map s",
-                "bare: registered in largest model",
-                "ratio",
+                "labels",
             ],
             rows,
         )
-        lines += [f"Ratio of the medians: **{num(part.get('ratio'), '.2f')}x**.", ""]
+        ratios = ", ".join(
+            f"`{variant}` {num(result.get('ratio'), '.2f')}x" for variant, result in part["variants"].items()
+        )
+        lines += [f"Median seconds against the bare recipe's median: {ratios}.", ""]
     if not lines:
         raise KeyError("neither synthetic nor kitti_03")
     return lines
+
+
+SPEED_STAGES = ("ingest", "extract", "match", "map", "register", "masks")
 
 
 def render_learn_real(data: dict) -> Lines:

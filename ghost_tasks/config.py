@@ -75,6 +75,17 @@ class SfmConfig:
     # nothing on video: 0 extracts 3.8x and maps 1.6x faster, every frame still registered
     # (docs/labeling.md, "SfM").
     first_octave: int = 0
+    # COLMAP's SIFT gives a place up to 2 orientations (2 features there): 1000 kept places are
+    # ~1050-1600 features. 1 made matching (quadratic in features) cheaper at the same IoU on
+    # KITTI-03 0-299 and a 1280x720 clip, but with `sift_max_pixels` it lost 5 of the 51 frames of
+    # pure forward motion in kitti_forward_straight, thinned (docs/labeling.md, "Speed at 720p").
+    max_num_orientations: int = 2
+    # SIFT runs on the frame scaled down to at most this many pixels (COLMAP's max_image_size, set
+    # per video from its frame size); keypoints come back in the frame's own pixels, so the camera,
+    # heights and masks stay at full size. SIFT's cost grows with the pixels while 1000 features are
+    # kept at any size: on a 1280x720 clip, 640x360's pixels extracted 3x faster at the same IoU
+    # (docs/labeling.md, "Speed at 720p"). Frames this small or smaller are not scaled. None: full frame.
+    sift_max_pixels: int | None = 640 * 360
     max_ratio: float = 0.7  # paper §III-B: "maximum matching ratio of 0.7"
     min_num_inliers: int = 30  # paper §III-B: "minimum number of inliers to 30"
     overlap: int = 10  # COLMAP sequential matcher default: 10 neighbours (1 s at 10 fps)
@@ -154,6 +165,8 @@ class SfmConfig:
         ):
             if value not in choices:
                 raise InputError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
+        if self.sift_max_pixels is not None and self.sift_max_pixels < 64 * 64:
+            raise InputError(f"sift_max_pixels must be at least {64 * 64}, got {self.sift_max_pixels}")
         if self.map_every < 1:
             raise InputError(f"map_every must be at least 1 (1 maps every frame), got {self.map_every}")
         if self.intrinsics is None:

@@ -61,23 +61,24 @@ def label_unit(
     `progress` hears each stage as it starts (done 0 of total 1) and SfM's own counts
     (Stage.EXTRACT, MATCH, MAP) at least every 10 s, each with detail "unit <index>"."""
     detail = f"unit {unit.index}"
+    stage_seconds: dict[str, float] = {}
+    clock = {"stage": None, "since": time.perf_counter()}
 
     def notify(event: ProgressEvent) -> None:
+        """Pass the event on; the first event of another stage (SfM's own ones too) starts its clock."""
+        if event.stage is not clock["stage"]:
+            now = time.perf_counter()
+            if clock["stage"] is not None:
+                key = clock["stage"].value  # a unit mapped again passes its stages again: summed
+                stage_seconds[key] = stage_seconds.get(key, 0.0) + now - clock["since"]
+            clock["stage"], clock["since"] = event.stage, now
         event = replace(event, detail=detail)
         if progress is None:
             logger.info("%s: %s", detail, event.stage.value)
         else:
             progress(event)
 
-    stage_seconds: dict[str, float] = {}
-    clock = {"stage": None, "since": time.perf_counter()}
-
     def report(stage: Stage) -> None:
-        now = time.perf_counter()
-        if clock["stage"] is not None:
-            key = clock["stage"].value  # a unit mapped again passes its stages again: summed
-            stage_seconds[key] = stage_seconds.get(key, 0.0) + now - clock["since"]
-        clock["stage"], clock["since"] = stage, now
         notify(ProgressEvent(stage, 0, 1))
 
     frame_indices = list(range(unit.start, unit.stop))

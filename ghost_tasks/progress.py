@@ -20,6 +20,7 @@ class Stage(enum.Enum):
     MATCH = "match"  # sequential matching (counts image pairs)
     MAP = "map"  # incremental or global mapping (counts registered frames)
     REFIT = "refit"  # `auto` camera model: another candidate refit on the mapped model
+    REGISTER = "register"  # the frames the mapper left out (`map_every`), by PnP, then one BA
     HEIGHT = "camera height"
     MASKS = "masks"
     DONE = "done"

@@ -47,11 +47,19 @@ CASES = {
         {"train_images_per_s": positive, "loader_images_per_s": positive},
     ),
     "label_speed": (
-        ["--synth-frames", "25", "--synth-size", "320x180", "--json", "{json}"],
-        {"synthetic.ratio": positive, "synthetic.bare_runs.0.seconds": positive},
+        ["--synth-frames", "25", "--synth-size", "320x180", "--json", "{json}"]
+        + ["--variant", "release", "--variant", "every_frame:sfm.map_every=1"],
+        {
+            "synthetic.variants.release.ratio": positive,
+            "synthetic.variants.release.runs.0.cpu_seconds_per_frame": positive,
+            "synthetic.variants.release.runs.0.stages_s.extract": positive,
+            "synthetic.variants.every_frame.overrides.sfm.map_every": lambda every: every == 1,
+            "synthetic.bare_runs.0.seconds": positive,
+        },
     ),
     "label_scaling": (
-        ["--synth-frames", "25", "--kitti-units", "", "--workers", "1", "--json", "{json}"],
+        ["--synth-frames", "25", "--synth-size", "320x180", "--kitti-units", "", "--workers", "1"]
+        + ["--json", "{json}"],
         {
             "synthetic.0.cpu_seconds_per_frame": positive,
             "synthetic.0.peak_rss_bytes": positive,
@@ -118,3 +126,18 @@ def test_benchmark_runs_on_tiny_inputs_and_writes_its_figures(name, tmp_path):
     assert results["date"].endswith("+00:00"), results["date"]
     for path, check in figures.items():
         assert check(at(results, path)), f"{name}: {path} = {at(results, path)!r}"
+
+
+def test_label_speed_says_plainly_when_there_is_no_gpu(monkeypatch, capsys, tmp_path):
+    """`--device cuda` where pycolmap has no CUDA: one line and exit 1, no CPU figures passed as GPU ones."""
+    label_speed = importlib.import_module("benchmarks.label_speed")
+    monkeypatch.setattr(label_speed, "cuda_available", lambda: False)
+    results = tmp_path / "speed.json"
+    arguments = ["--device", "cuda", "--synth-frames", "0", "--kitti-frames", "0", "--json", str(results)]
+    monkeypatch.setattr(sys, "argv", ["label_speed.py", *arguments])
+    with pytest.raises(SystemExit) as exited:
+        label_speed.main()
+    assert exited.value.code == 1
+    error = capsys.readouterr().err
+    assert error.count("\n") == 1 and "no CUDA" in error and "nothing was measured" in error
+    assert not results.exists()

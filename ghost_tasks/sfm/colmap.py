@@ -14,7 +14,7 @@ import numpy as np
 from ghost_tasks.config import SfmConfig
 from ghost_tasks.errors import GhostError
 from ghost_tasks.progress import Progress, Stage
-from ghost_tasks.sfm.database import all_names, default_params, num_images, open_database
+from ghost_tasks.sfm.database import all_names, camera_size, default_params, num_images, open_database
 from ghost_tasks.sfm.progress import Watcher, count_rows
 from ghost_tasks.sfm.types import Attempt
 
@@ -61,12 +61,16 @@ def extract_features(
     extraction = pycolmap.FeatureExtractionOptions()
     extraction.sift.max_num_features = config.max_num_features
     extraction.sift.first_octave = config.first_octave
+    extraction.sift.max_num_orientations = config.max_num_orientations
     extraction.num_threads = config.num_threads
     # Image ids in name order, before extracting: the extractor's threads would number images
     # in the order they finish, and the mapper breaks ties by id (docs/labeling.md, "Reproducible").
     with open_database(database):  # created empty first
         pass
     pycolmap.import_images(database, image_dir, pycolmap.CameraMode.SINGLE, list(image_names), reader)
+    long_side = sift_long_side(camera_size(database), config.sift_max_pixels)
+    if long_side is not None:
+        extraction.max_image_size = long_side
     with Watcher(progress, Stage.EXTRACT, len(image_names), count_rows(database, "keypoints")):
         pycolmap.extract_features(
             database,
@@ -77,6 +81,15 @@ def extract_features(
             extraction_options=extraction,
             device=device(config),
         )
+
+
+def sift_long_side(frame_size: tuple[int, int], max_pixels: int | None) -> int | None:
+    """COLMAP's `max_image_size` (the long side SIFT sees) that keeps a `frame_size` (W, H) frame
+    within `max_pixels` at its own aspect ratio; None when it fits already (or no limit)."""
+    width, height = frame_size
+    if max_pixels is None or width * height <= max_pixels:
+        return None
+    return int(max(width, height) * (max_pixels / (width * height)) ** 0.5)
 
 
 def match(database: Path, config: SfmConfig, progress: Progress | None = None) -> None:

@@ -49,7 +49,8 @@ def reconstruct(
     (`SfmResult.database`); its features and matches are reused and only the mapping runs again
     (another seed or initial pair: both are repeatable, so extraction and matching are too).
     `progress` hears Stage.EXTRACT (frames), MATCH (pairs) and MAP (frames registered) at
-    least every PROGRESS_INTERVAL_S, and REFIT as each `auto` candidate is refit."""
+    least every PROGRESS_INTERVAL_S, REFIT as each `auto` candidate is refit, and REGISTER as the
+    frames the mapper left out are registered by PnP."""
     import pycolmap
 
     config.check()
@@ -93,7 +94,7 @@ def reconstruct(
         match=match,
     )
     notes.extend(attempt.notes)
-    return _collect(database, attempt, model_name, work_dir / "sparse", notes, config)
+    return _collect(database, attempt, model_name, work_dir / "sparse", notes, config, progress)
 
 
 def _auto_incremental(
@@ -157,7 +158,7 @@ def _auto_incremental(
     model_name, chosen, out_dir = _pick(results)
     notes.append(f"camera model {model_name} (most frames, lowest reprojection error)")
     logger.info(notes[-1])
-    return _collect(database, chosen, model_name, out_dir, notes, config)
+    return _collect(database, chosen, model_name, out_dir, notes, config, progress)
 
 
 def _candidates_first_without_prior(config: SfmConfig) -> list[str]:
@@ -313,8 +314,16 @@ def _largest(reconstructions: dict):
 
 
 def _collect(
-    database: Path, attempt: Attempt, model_name: str, sparse_dir: Path, notes: list[str], config: SfmConfig
+    database: Path,
+    attempt: Attempt,
+    model_name: str,
+    sparse_dir: Path,
+    notes: list[str],
+    config: SfmConfig,
+    progress: Progress | None = None,
 ) -> SfmResult:
+    if progress is not None:
+        progress(ProgressEvent(Stage.REGISTER, 0, 1))
     attempt, note = colmap.register_between(database, attempt, config)
     if note is not None:
         notes.append(note)

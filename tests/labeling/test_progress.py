@@ -38,7 +38,8 @@ def test_a_unit_reports_its_stages_with_its_work_unit(monkeypatch):
     ]
     assert {event.detail for event in events} == {"unit 2"}
     assert events[3] == ProgressEvent(Stage.EXTRACT, 30, 30, "unit 2")
-    assert set(result.stage_seconds) == {"keyframes", "sfm", "camera height", "masks"}
+    # SfM's own stages are timed too (benchmarks/label_speed.py shows where the time goes).
+    assert set(result.stage_seconds) == {"keyframes", "sfm", "extract", "camera height", "masks"}
 
 
 @pytest.fixture

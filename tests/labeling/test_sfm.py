@@ -138,6 +138,8 @@ def test_bad_settings_are_user_errors(tmp_path):
         reconstruct(tmp_path, ["000000.png"] * 30, tmp_path, SfmConfig(intrinsics=(1.0, 1.0, 1.0, 1.0)))
     with pytest.raises(SfmFailure, match="too few frames"):
         reconstruct(tmp_path, ["000000.png"] * 3, tmp_path, SfmConfig())
+    with pytest.raises(GhostError, match="sift_max_pixels must be at least"):
+        reconstruct(tmp_path, ["000000.png"] * 30, tmp_path, SfmConfig(sift_max_pixels=100))
 
 
 def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
@@ -247,6 +249,57 @@ def test_image_ids_follow_the_frame_names_whatever_thread_finishes_first(tmp_pat
         assert all(db.num_keypoints_for_image(image_id) > 0 for image_id, _ in images[::2])
     finally:
         db.close()
+
+
+@pytest.mark.parametrize(
+    ("frame_size", "long_side"),
+    [((1280, 720), 640), ((640, 360), None), ((320, 180), None), ((1242, 375), 873), ((720, 1280), 640)],
+)
+def test_sift_long_side_keeps_the_frame_within_the_pixel_budget(frame_size, long_side):
+    from ghost_tasks.sfm.colmap import sift_long_side
+
+    assert sift_long_side(frame_size, 640 * 360) == long_side
+    assert sift_long_side(frame_size, None) is None
+    if long_side is not None:  # the scaled frame fits the budget at the frame's own aspect ratio
+        scale = long_side / max(frame_size)
+        assert frame_size[0] * frame_size[1] * scale**2 <= 640 * 360
+
+
+def test_sift_on_a_scaled_frame_gives_keypoints_in_the_frame_own_pixels(tmp_path, monkeypatch):
+    """A 1280x720 frame under a 640x360 budget: COLMAP's SIFT is asked for a 640-pixel long side,
+    yet keypoints and camera stay in full-frame pixels, as heights and masks need."""
+    import cv2
+    import pycolmap
+
+    from ghost_tasks.sfm import colmap
+
+    rng = np.random.default_rng(1)
+    texture = cv2.GaussianBlur(rng.integers(0, 255, (720, 1280), np.uint8), (0, 0), 2.0)
+    names = []
+    for index in range(2):
+        names.append(f"{index:06d}.png")
+        cv2.imwrite(str(tmp_path / names[-1]), np.roll(texture, 8 * index, axis=1))
+    asked = []
+    real_extract = pycolmap.extract_features
+
+    def extract(*args, extraction_options, **kwargs):
+        asked.append(extraction_options.max_image_size)
+        return real_extract(*args, extraction_options=extraction_options, **kwargs)
+
+    monkeypatch.setattr(pycolmap, "extract_features", extract)
+    widest = {}
+    for budget in (None, 640 * 360):
+        database = tmp_path / f"features-{budget}.db"
+        colmap.extract_features(database, tmp_path, names, SfmConfig(num_threads=1, sift_max_pixels=budget))
+        db = pycolmap.Database.open(database)
+        try:
+            (camera,) = db.read_all_cameras()
+            assert (camera.width, camera.height) == (1280, 720)
+            widest[budget] = db.read_keypoints(1)[:, 0].max()
+        finally:
+            db.close()
+    assert asked[1] == 640 and asked[0] != 640
+    assert widest[640 * 360] > 1200 and widest[None] > 1200
 
 
 def test_matching_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeypatch):
