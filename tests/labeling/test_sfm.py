@@ -283,14 +283,16 @@ def test_sift_on_a_scaled_frame_gives_keypoints_in_the_frame_own_pixels(tmp_path
     real_extract = pycolmap.extract_features
 
     def extract(*args, extraction_options, **kwargs):
-        asked.append(extraction_options.max_image_size)
+        asked.append((extraction_options.max_image_size, extraction_options.sift.max_num_orientations))
         return real_extract(*args, extraction_options=extraction_options, **kwargs)
 
     monkeypatch.setattr(pycolmap, "extract_features", extract)
     widest = {}
     for budget in (None, 640 * 360):
         database = tmp_path / f"features-{budget}.db"
-        colmap.extract_features(database, tmp_path, names, SfmConfig(num_threads=1, sift_max_pixels=budget))
+        orientations = 2 if budget is None else 1  # the orientation lever reaches COLMAP too
+        config = SfmConfig(num_threads=1, sift_max_pixels=budget, max_num_orientations=orientations)
+        colmap.extract_features(database, tmp_path, names, config)
         db = pycolmap.Database.open(database)
         try:
             (camera,) = db.read_all_cameras()
@@ -298,7 +300,7 @@ def test_sift_on_a_scaled_frame_gives_keypoints_in_the_frame_own_pixels(tmp_path
             widest[budget] = db.read_keypoints(1)[:, 0].max()
         finally:
             db.close()
-    assert asked[1] == 640 and asked[0] != 640
+    assert asked[1] == (640, 1) and asked[0][0] != 640 and asked[0][1] == 2
     assert widest[640 * 360] > 1200 and widest[None] > 1200
 
 
