@@ -529,6 +529,63 @@ def store_bytes(store_uri: str) -> dict:
     return {"frame_bytes": frames, "label_bytes": labels, "total_bytes": sum(entry.size for entry in files)}
 
 
+# -- labeling runs: their stage times and digests of what they stored ----------------------------------
+
+
+def digest(*parts) -> str:
+    sha = hashlib.sha256()
+    for part in parts:
+        sha.update(part if isinstance(part, bytes) else repr(part).encode())
+    return sha.hexdigest()[:16]
+
+
+def stage_digests(store_uri: str) -> dict:
+    """One digest per stage's stored output: frames (decode, resize, JPEG), SfM models, heights,
+    labels (statuses and masks)."""
+    import storage
+
+    store = storage.open_store(store_uri)
+    (video_id,) = store.videos()
+    version = store.latest_version()
+    models = store.models(video_id, version)
+    rows = store.label_rows(video_id, version)
+    masks = [store.read_mask(video_id, version, frame) or b"" for frame in rows["frame_index"].to_pylist()]
+    return {
+        "frames": digest(*(data for _, data in store.iter_frames(video_id, 0, None))),
+        "models": digest(
+            *(
+                f"{name}/{file}".encode() + data
+                for name in sorted(models)
+                for file, data in sorted(models[name].items())
+            )
+        ),
+        "heights": digest(rows["camera_height"].to_pylist()),
+        "labels": digest(rows["status"].to_pylist(), *masks),
+    }
+
+
+def label_with_stages(source: str, store_uri: str, config: LabelConfig, workers: int | None = None) -> dict:
+    """`ghost label`'s path (ingest, units, commit) with wall seconds per stage (SfM's own apart,
+    each unit's summed over the units): {"ingest", "outcomes", "summary", "stages_s"}."""
+    from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_units
+    from ghost_tasks.settings import UNIT_WORKERS
+
+    stages: dict[str, float] = {}
+    with Timer() as timer:
+        ingest = ingest_video(source, store_uri, config.frames)
+    stages["ingest"] = timer.seconds
+    outcomes = label_units(
+        store_uri, ingest, config, workers=UNIT_WORKERS if workers is None else workers, reuse_staged=False
+    )
+    for outcome in outcomes:
+        for stage, seconds in outcome.stage_seconds.items():
+            stages[stage] = stages.get(stage, 0.0) + seconds
+    with Timer() as timer:
+        summary = commit_video_labels(store_uri, ingest, config, outcomes)
+    stages["commit"] = timer.seconds
+    return {"ingest": ingest, "outcomes": outcomes, "summary": summary, "stages_s": stages}
+
+
 # -- what a run costs -----------------------------------------------------------------------------------
 
 

@@ -42,6 +42,7 @@ from benchmarks.common import (
     frames_folder,
     kitti_folder,
     kitti_truth,
+    label_with_stages,
     peak_rss_bytes,
     store_bytes,
     store_scores,
@@ -58,8 +59,6 @@ def run_case(case: dict) -> dict:
     `case`: kind ("synthetic" | "kitti"), frames, unit_frames (0: default), threads,
     image_format, and for synthetic cases the source (a video or image folder) and the rendered
     clip whose masks are its truth, frame `start` of the source being the case's frame 0."""
-    from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_units
-
     base = LabelConfig()
     frames_config = dataclasses.replace(
         base.frames,
@@ -81,19 +80,10 @@ def run_case(case: dict) -> dict:
         tempfile.tempdir = str(work / "tmp")  # the units' scratch goes here, watched
         Path(tempfile.tempdir).mkdir()
         store = str(work / "store")
-        stages: dict[str, float] = {}
         cpu_before = cpu_seconds()
         with FolderPeak(work / "tmp") as scratch_peak, Timer() as total:
-            with Timer() as timer:
-                ingest = ingest_video(source, store, config.frames)
-            stages["ingest"] = timer.seconds
-            outcomes = label_units(store, ingest, config, workers=case["workers"], reuse_staged=False)
-            for outcome in outcomes:  # each unit's own wall seconds, summed over the units
-                for stage, seconds in outcome.stage_seconds.items():
-                    stages[stage] = stages.get(stage, 0.0) + seconds
-            with Timer() as timer:
-                commit_video_labels(store, ingest, config, outcomes)
-            stages["commit"] = timer.seconds
+            run = label_with_stages(source, store, config, case["workers"])
+        ingest, outcomes, stages = run["ingest"], run["outcomes"], run["stages_s"]
         labeling_cpu_seconds = cpu_seconds() - cpu_before
         tempfile.tempdir = None
         # The labeling's own peak, read before the truth masks are loaded for scoring (2400 of

@@ -41,12 +41,13 @@ from benchmarks.common import (
     frames_folder,
     kitti_folder,
     kitti_truth,
+    label_with_stages,
+    stage_digests,
     store_scores,
     synthetic_clip,
     write_json,
 )
 from ghost_tasks.config import LabelConfig, SfmConfig, format_size, parse_size
-from ghost_tasks.pipeline import commit_video_labels, ingest_video, label_units
 
 
 def bare_recipe(image_dir: Path, work: Path, threads: int, device: str = "cpu") -> dict:
@@ -136,51 +137,25 @@ def variant_config(overrides: dict, threads: int, device: str = "cpu") -> LabelC
 
 
 def label_timed(source: str, store: str, config: LabelConfig) -> dict:
-    """`ghost label`'s path (ingest, units, commit) with wall seconds per stage and CPU seconds."""
-    stages: dict[str, float] = {}
+    """`ghost label`'s path with wall seconds per stage, CPU seconds and the stored labels' digest."""
     cpu_before = cpu_seconds()
     with Timer() as total:
-        with Timer() as timer:
-            ingest = ingest_video(source, store, config.frames)
-        stages["ingest"] = timer.seconds
-        outcomes = label_units(store, ingest, config, reuse_staged=False)
-        for outcome in outcomes:
-            for stage, seconds in outcome.stage_seconds.items():
-                stages[stage] = stages.get(stage, 0.0) + seconds
-        with Timer() as timer:
-            summary = commit_video_labels(store, ingest, config, outcomes)
-        stages["commit"] = timer.seconds
+        run = label_with_stages(source, store, config)
+    summary = run["summary"]
     frames = max(summary.frames, 1)
+    digests = stage_digests(store)
     return {
         "seconds": total.seconds,
         "seconds_per_frame": total.seconds / frames,
         "cpu_seconds_per_frame": (cpu_seconds() - cpu_before) / frames,
-        "stages_s": stages,
+        "stages_s": run["stages_s"],
         "frames": summary.frames,
         "counts": summary.counts,
         "camera_models": summary.notes[-1:] if summary.notes else [],
         "models": summary.models,
-        "label_digest": label_digest(store),
+        "digests": digests,  # per stored stage, as label_stability compares them
+        "label_digest": digests["labels"],  # statuses and masks: equal digests, equal labels
     }
-
-
-def label_digest(store_uri: str) -> str:
-    """SHA-256 over every frame's status, height and mask bytes: equal digests, equal labels."""
-    import hashlib
-
-    import storage
-
-    store = storage.open_store(store_uri)
-    labels = store.labels()
-    digest = hashlib.sha256()
-    version = store.latest_version()
-    for video_id, frame_index, status, height in zip(
-        *(labels[name].to_pylist() for name in ("video_id", "frame_index", "status", "camera_height"))
-    ):
-        digest.update(f"{frame_index}:{status}:{height}".encode())
-        if status == "ok":
-            digest.update(store.read_mask(video_id, version, frame_index))
-    return digest.hexdigest()[:16]
 
 
 def measure(

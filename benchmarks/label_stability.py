@@ -18,7 +18,6 @@ the held-out renders. Prints a table; writes benchmarks/results/label_stability.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import logging
 import shutil
@@ -45,6 +44,7 @@ from benchmarks.common import (
     kitti_folder,
     kitti_truth,
     sfm_overrides,
+    stage_digests,
     store_lane_scores,
     store_masks,
     store_scores,
@@ -85,38 +85,6 @@ def clip_source(name: str, work: Path, frames: int = 0) -> tuple[str, dict]:
     }
     video, fixture = lanes[name]
     return str(video), {"lanes": LANES / fixture}
-
-
-def digest(*parts) -> str:
-    sha = hashlib.sha256()
-    for part in parts:
-        sha.update(part if isinstance(part, bytes) else repr(part).encode())
-    return sha.hexdigest()[:16]
-
-
-def stage_digests(store_uri: str) -> dict:
-    """One digest per stage's stored output: frames (decode, resize, JPEG), SfM models, heights,
-    labels (statuses and masks)."""
-    import storage
-
-    store = storage.open_store(store_uri)
-    (video_id,) = store.videos()
-    version = store.latest_version()
-    models = store.models(video_id, version)
-    rows = store.label_rows(video_id, version)
-    masks = [store.read_mask(video_id, version, frame) or b"" for frame in rows["frame_index"].to_pylist()]
-    return {
-        "frames": digest(*(data for _, data in store.iter_frames(video_id, 0, None))),
-        "models": digest(
-            *(
-                f"{name}/{file}".encode() + data
-                for name in sorted(models)
-                for file, data in sorted(models[name].items())
-            )
-        ),
-        "heights": digest(rows["camera_height"].to_pylist()),
-        "labels": digest(rows["status"].to_pylist(), *masks),
-    }
 
 
 def run_once(source: str, store_uri: str, sfm: dict | None = None) -> float:
