@@ -17,6 +17,7 @@ class Stage(enum.Enum):
     KEYFRAMES = "keyframes"  # fold near-identical frames of a stop (labeling.label_unit)
     SFM = "sfm"  # SfM starts; its own stages follow
     EXTRACT = "extract"  # SIFT per keyframe (counts frames)
+    QUEUED = "queued"  # another unit of this process matches or maps (sfm.colmap.random_turn)
     MATCH = "match"  # sequential matching (counts image pairs)
     MAP = "map"  # incremental or global mapping (counts registered frames)
     REFIT = "refit"  # `auto` camera model: another candidate refit on the mapped model

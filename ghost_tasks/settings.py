@@ -29,9 +29,9 @@ from storage.names import IMAGE_FORMATS
 
 # Work units labeled side by side on one machine (`ghost label --workers`, the flows'
 # `workers`), each with its share of the cores. One unit keeps two COLMAP threads busy only
-# part of the time, so two units at one thread each labeled ~15 % faster than one at two, at
-# ~20 % more peak memory, each running unit holding its own (benchmarks/label_scaling.py;
-# docs/labeling.md, "Units side by side").
+# part of the time, so two units at one thread each (extracting at once, matching and mapping in
+# turn) labeled a 1200-frame 720p clip 11 % faster than one at two, at 18 % more peak memory
+# (benchmarks/label_scaling.py; docs/labeling.md, "Units side by side").
 UNIT_WORKERS = 2
 
 

@@ -6,6 +6,9 @@ run, and how often, is `strategy`'s decision."""
 from __future__ import annotations
 
 import logging
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -27,6 +30,32 @@ REFIT_MAX_ERROR_PX = 100.0  # a refit worse than this diverged
 # Extraction keeps `num_threads`: its features are the same at any count once image ids are fixed.
 MATCH_THREADS = 1
 SOLVER_THREADS = 1
+# COLMAP seeds the C library's process-wide `rand()` each time any thread seeds its own generator
+# (colmap/math/random.cc, `SetPRNGSeed`; a thread's first draw seeds it), so two units matched and
+# mapped at once in threads of one process perturb each other: KITTI-03 frames 300-649 mapped to
+# focal 736.4826 and 736.5370 px side by side, 736.5369 alone, every time (also with OpenMP and
+# BLAS on one thread). Hence one turn per process, `random_turn`.
+_RANDOM_TURN = threading.Lock()
+
+
+@contextmanager
+def random_turn(seed: int, on_wait: Callable[[], None] | None = None) -> Iterator[None]:
+    """Hold COLMAP's process-wide random state, seeded with `seed`, for matching and mapping.
+
+    Units in threads (`ghost label --workers`, a Dask worker's threads) take turns here; feature
+    extraction draws no random numbers and runs outside, side by side. `on_wait` is called
+    when another unit holds the turn, before waiting for it."""
+    import pycolmap
+
+    if not _RANDOM_TURN.acquire(blocking=False):
+        if on_wait is not None:
+            on_wait()
+        _RANDOM_TURN.acquire()
+    try:
+        pycolmap.set_random_seed(seed)
+        yield
+    finally:
+        _RANDOM_TURN.release()
 
 
 def quiet_colmap() -> None:

@@ -50,23 +50,35 @@ def reconstruct(
     (another seed or initial pair: both are repeatable, so extraction and matching are too).
     `progress` hears Stage.EXTRACT (frames), MATCH (pairs) and MAP (frames registered) at
     least every PROGRESS_INTERVAL_S, REFIT as each `auto` candidate is refit, and REGISTER as the
-    frames the mapper left out are registered by PnP."""
-    import pycolmap
-
+    frames the mapper left out are registered by PnP. Units in threads of one process extract
+    side by side and take turns for the rest (`colmap.random_turn`); QUEUED while one waits."""
     config.check()
-    pycolmap.set_random_seed(config.random_seed)
     colmap.quiet_colmap()
     work_dir.mkdir(parents=True, exist_ok=True)
     if len(image_names) < config.min_model_frames:
         raise SfmFailure(f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}")
-    notes: list[str] = []
     database = work_dir / "features.db"
     if features is None:
         colmap.extract_features(database, image_dir, image_names, config, progress)
     else:
         shutil.copyfile(features, database)
-    match = features is None
+    queued = None if progress is None else lambda: progress(ProgressEvent(Stage.QUEUED, 0, 1))
+    with colmap.random_turn(config.random_seed, on_wait=queued):
+        return _match_and_reconstruct(
+            database, image_dir, image_names, work_dir, config, progress, features is None
+        )
 
+
+def _match_and_reconstruct(
+    database: Path,
+    image_dir: Path,
+    image_names: list[str],
+    work_dir: Path,
+    config: SfmConfig,
+    progress: Progress | None,
+    match: bool,
+) -> SfmResult:
+    notes: list[str] = []
     if config.intrinsics is not None:
         model_name, params, prior = config.camera_model, tuple(config.intrinsics), True
     elif config.mapper == "incremental" and config.camera_model == "auto":

@@ -304,6 +304,79 @@ def test_sift_on_a_scaled_frame_gives_keypoints_in_the_frame_own_pixels(tmp_path
     assert widest[640 * 360] > 1200 and widest[None] > 1200
 
 
+def test_units_in_threads_take_turns_and_map_as_each_does_alone(tmp_path, monkeypatch):
+    """COLMAP reseeds the process-wide `rand()` whenever a thread seeds its generator, so two
+    units matched and mapped at once in one process gave other models than alone (KITTI-03,
+    docs/labeling.md "Reproducible labels"). They extract side by side, then take turns."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from ghost_tasks.sfm import colmap
+
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
+    config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=1)
+    together = threading.Barrier(2, timeout=60)  # both units must be extracting at once
+    inside = {"now": 0, "most": 0}
+    lock = threading.Lock()
+    extract, match, map_frames = colmap.extract_features, colmap.match, colmap.map_frames
+
+    def counted(call):
+        def run(*args, **kwargs):
+            with lock:
+                inside["now"] += 1
+                inside["most"] = max(inside["most"], inside["now"])
+            try:
+                return call(*args, **kwargs)
+            finally:
+                with lock:
+                    inside["now"] -= 1
+
+        return run
+
+    def extract_together(*args, **kwargs):
+        together.wait()
+        return extract(*args, **kwargs)
+
+    def poses(work: str):
+        [model, *_] = reconstruct(FORWARD / "image_l", names, tmp_path / work, config).models
+        return model.camera.params, model.rotations, model.translations
+
+    alone = poses("alone")
+    monkeypatch.setattr(colmap, "extract_features", extract_together)
+    monkeypatch.setattr(colmap, "match", counted(match))
+    monkeypatch.setattr(colmap, "map_frames", counted(map_frames))
+    with ThreadPoolExecutor(2) as pool:
+        side_by_side = list(pool.map(poses, ["a", "b"]))
+    assert inside["most"] == 1, "two units matched or mapped at once"
+    for result in side_by_side:
+        for mine, theirs in zip(result, alone):
+            np.testing.assert_array_equal(mine, theirs)
+
+
+def test_a_unit_that_waits_for_the_turn_says_so_and_gets_it_after(monkeypatch):
+    import threading
+
+    import pycolmap
+
+    from ghost_tasks.sfm import colmap
+
+    seeds, log = [], []
+    monkeypatch.setattr(pycolmap, "set_random_seed", seeds.append)
+
+    def second_unit():
+        with colmap.random_turn(5, on_wait=lambda: log.append("waiting")):
+            log.append("second's turn")
+
+    with colmap.random_turn(3, on_wait=lambda: log.append("the first never waits")):
+        other = threading.Thread(target=second_unit)
+        other.start()
+        other.join(timeout=0.5)
+        assert other.is_alive() and log == ["waiting"]  # blocked while the first holds the turn
+        log.append("first done")
+    other.join(timeout=10)
+    assert log == ["waiting", "first done", "second's turn"] and seeds == [3, 5]
+
+
 def test_matching_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeypatch):
     """Extraction takes the unit's threads; matching, mapping and bundle adjustment one (COLMAP's
     CPU matcher and multi-threaded Ceres are not repeatable: docs/labeling.md)."""
