@@ -100,3 +100,19 @@ def test_rerun_is_a_no_op(labeled, clip, capsys):
     after_store = open_store(str(store))
     assert after_store.frames(after_store.videos()[0]).num_rows == before == 90
     assert len(after_store.label_versions()) == 1
+
+
+def test_the_defaults_label_a_small_real_dashcam_clip_enlarged_to_720p(tmp_path):
+    """The real 640x360 interstate clip, enlarged to the default 1280x720: with SIFT scaled back
+    to 640x360's pixels (`sift_max_pixels`) SfM registered none of its frames (docs/labeling.md,
+    "Speed at 720p"), so the default runs SIFT on the full frame."""
+    from benchmarks.common import INTERSTATE
+    from storage import open_store
+
+    assert INTERSTATE.is_file(), f"real dashcam clip missing: {INTERSTATE}"
+    store = tmp_path / "store"
+    assert main(["label", str(INTERSTATE), "--store", str(store)]) == 0
+    opened = open_store(str(store))
+    [video_id] = opened.videos()
+    statuses = opened.label_rows(video_id, opened.latest_version())["status"].to_pylist()
+    assert statuses.count("ok") >= 0.9 * (len(statuses) - statuses.count("no_future")) > 0
