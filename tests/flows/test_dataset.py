@@ -130,4 +130,7 @@ def test_relabel_all_after_a_setting_change_finds_videos_first_labeled_by_relati
     result = relabel(inbox="inbox", store=store, all=True, labeling=changed, execution=THREADS)
     assert result["counts"] == {"labeled": 1, "already labeled": 0, "failed": 0}, result["videos"]
     assert result["label_version"] != first["label_version"]
-    assert open_store(store).label_versions() == sorted([first["label_version"], result["label_version"]])
+    assert open_store(store).label_versions() == [
+        first["label_version"],
+        result["label_version"],
+    ]  # oldest first
