@@ -51,12 +51,48 @@ def reconstruct(
     `progress` hears Stage.EXTRACT (frames), MATCH (pairs) and MAP (frames registered) at
     least every PROGRESS_INTERVAL_S, REFIT as each `auto` candidate is refit, and REGISTER as the
     frames the mapper left out are registered by PnP. Units in threads of one process extract
-    side by side and take turns for the rest (`colmap.random_turn`); QUEUED while one waits."""
+    side by side and take turns for the rest (`colmap.random_turn`); QUEUED while one waits.
+
+    SIFT on fewer pixels than the frame's (`sift_max_pixels`) that leaves most frames out of
+    every model is run once more on the full frame, and the result that registers more is
+    kept: a real 640x360 clip enlarged to 1280x720 registered 0 of 74 frames under the budget,
+    74 of 74 on the full frame (docs/labeling.md, "Speed at 720p")."""
     config.check()
     colmap.quiet_colmap()
-    work_dir.mkdir(parents=True, exist_ok=True)
     if len(image_names) < config.min_model_frames:
         raise SfmFailure(f"too few frames for SfM: {len(image_names)} < {config.min_model_frames}")
+    failure = None
+    try:
+        result = _extract_and_reconstruct(image_dir, image_names, work_dir, config, progress, features)
+    except SfmFailure as error:  # the global mapper's self-calibration found no camera
+        result, failure = None, error
+    if features is not None or not _sift_scaled_down(work_dir / "features.db", config):
+        if failure is not None:
+            raise failure
+        return result
+    registered = 0 if result is None else _registered(result)
+    if registered >= RETRY_BELOW * len(image_names):
+        return result
+    full_frame = replace(config, sift_max_pixels=None)
+    retry = _extract_and_reconstruct(image_dir, image_names, work_dir / "full_frame", full_frame, progress)
+    note = (
+        f"SIFT within {config.sift_max_pixels} pixels registered {registered}/{len(image_names)} frames; "
+        f"on the full frame {_registered(retry)}"
+    )
+    logger.info(note)
+    kept = retry if result is None or _registered(retry) > registered else result
+    return replace(kept, notes=(*kept.notes, note))
+
+
+def _extract_and_reconstruct(
+    image_dir: Path,
+    image_names: list[str],
+    work_dir: Path,
+    config: SfmConfig,
+    progress: Progress | None,
+    features: Path | None = None,
+) -> SfmResult:
+    work_dir.mkdir(parents=True, exist_ok=True)
     database = work_dir / "features.db"
     if features is None:
         colmap.extract_features(database, image_dir, image_names, config, progress)
@@ -67,6 +103,17 @@ def reconstruct(
         return _match_and_reconstruct(
             database, image_dir, image_names, work_dir, config, progress, features is None
         )
+
+
+def _sift_scaled_down(database: Path, config: SfmConfig) -> bool:
+    """Whether SIFT saw the database's frames at fewer pixels than their own (the budget applied)."""
+    return colmap.sift_long_side(camera_size(database), config.sift_max_pixels) is not None
+
+
+def _registered(result: SfmResult) -> int:
+    """Frames in any of the result's models (the mapper's and those PnP registered after)."""
+    frames = [model.frame_indices for model in result.models]
+    return len(np.unique(np.concatenate(frames))) if frames else 0
 
 
 def _match_and_reconstruct(

@@ -104,8 +104,8 @@ def test_rerun_is_a_no_op(labeled, clip, capsys):
 
 def test_the_defaults_label_a_small_real_dashcam_clip_enlarged_to_720p(tmp_path):
     """The real 640x360 interstate clip, enlarged to the default 1280x720: with SIFT scaled back
-    to 640x360's pixels (`sift_max_pixels`) SfM registered none of its frames (docs/labeling.md,
-    "Speed at 720p"), so the default runs SIFT on the full frame."""
+    to 640x360's pixels (`sift_max_pixels`) SfM registers none of its frames (docs/labeling.md,
+    "Speed at 720p"), so the unit is extracted again on the full frame, where all register."""
     from benchmarks.common import INTERSTATE
     from storage import open_store
 

@@ -304,6 +304,30 @@ def test_sift_on_a_scaled_frame_gives_keypoints_in_the_frame_own_pixels(tmp_path
     assert widest[640 * 360] > 1200 and widest[None] > 1200
 
 
+def test_a_pixel_budget_that_registers_too_few_frames_gets_the_full_frame(tmp_path):
+    """Under `sift_max_pixels` a real 640x360 clip enlarged to 1280x720 registered none of its
+    frames: such a unit is extracted once more on the full frame, and the better kept. Here the
+    KITTI excerpt under the smallest budget (116x35 pixels for SIFT) must come out as SfM on the
+    full frame makes it, with a note that says why."""
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
+    config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2)
+    full_frame = reconstruct(FORWARD / "image_l", names, tmp_path / "full", config)
+    budget = reconstruct(
+        FORWARD / "image_l", names, tmp_path / "budget", replace(config, sift_max_pixels=64 * 64)
+    )
+    [note] = [note for note in budget.notes if note.startswith("SIFT within 4096 pixels")]
+    assert note.endswith(f"on the full frame {full_frame.models[0].num_frames}"), note
+    assert budget.database == tmp_path / "budget" / "full_frame" / "features.db"  # remaps use these
+    np.testing.assert_array_equal(budget.models[0].camera.params, full_frame.models[0].camera.params)
+    np.testing.assert_array_equal(budget.models[0].translations, full_frame.models[0].translations)
+    # A budget SfM can work with is kept: no second extraction.
+    fits = reconstruct(
+        FORWARD / "image_l", names, tmp_path / "fits", replace(config, sift_max_pixels=640 * 360)
+    )
+    assert fits.models and not (tmp_path / "fits" / "full_frame").exists()
+    assert not [note for note in fits.notes if note.startswith("SIFT within")]
+
+
 def test_units_in_threads_take_turns_and_map_as_each_does_alone(tmp_path, monkeypatch):
     """COLMAP reseeds the process-wide `rand()` whenever a thread seeds its generator, so two
     units matched and mapped at once in one process gave other models than alone (KITTI-03,
