@@ -84,11 +84,13 @@ class SfmConfig:
     # per video from its frame size); keypoints come back in the frame's own pixels, so the camera,
     # heights and masks stay at full size. SIFT's cost grows with the pixels while 1000 features are
     # kept at any size: on a 1280x720 clip, 640x360's pixels extracted 3x faster at the same IoU
-    # (docs/labeling.md, "Speed at 720p"). Frames this small or smaller are not scaled. None: full frame.
-    # A 640x360 source enlarged to 1280x720 (the real interstate dashcam clip) is back at its own
-    # pixels under the budget, where SfM registers none of its frames: a unit the budget leaves mostly
-    # unregistered is extracted again on the full frame (`sfm.reconstruct`), 74 of 74 frames there.
-    sift_max_pixels: int | None = 640 * 360
+    # (docs/labeling.md, "Speed at 720p"). Frames this small or smaller are not scaled. None: full frame,
+    # the default: on both real dashcam clips the budget failed. The interstate clip (640x360 enlarged
+    # to 1280x720) registers none of its frames under it, and a unit the budget leaves mostly
+    # unregistered is extracted again on the full frame (`sfm.reconstruct`, 74 of 74 there); the
+    # Udacity clip registers all 89 but keeps no points on the road, so every frame is null for
+    # "no ground points" (0 % yield, 5 of 5 runs; 100 % on the full frame).
+    sift_max_pixels: int | None = None
     max_ratio: float = 0.7  # paper §III-B: "maximum matching ratio of 0.7"
     min_num_inliers: int = 30  # paper §III-B: "minimum number of inliers to 30"
     overlap: int = 10  # COLMAP sequential matcher default: 10 neighbours (1 s at 10 fps)

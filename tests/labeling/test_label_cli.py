@@ -102,16 +102,23 @@ def test_rerun_is_a_no_op(labeled, clip, capsys):
     assert len(after_store.label_versions()) == 1
 
 
-def test_the_defaults_label_a_small_real_dashcam_clip_enlarged_to_720p(tmp_path):
-    """The real 640x360 interstate clip, enlarged to the default 1280x720: with SIFT scaled back
-    to 640x360's pixels (`sift_max_pixels`) SfM registers none of its frames (docs/labeling.md,
-    "Speed at 720p"), so the unit is extracted again on the full frame, where all register."""
-    from benchmarks.common import INTERSTATE
+@pytest.mark.parametrize(
+    "clip",
+    ["interstate", pytest.param("udacity", marks=pytest.mark.slow)],  # udacity maps 3 times: ~2 min
+)
+def test_the_defaults_label_the_real_dashcam_clips_enlarged_to_720p(tmp_path, clip):
+    """Both real dashcam clips are smaller than 1280x720 and enlarged to it by the default
+    `--size`. With SIFT scaled back to 640x360's pixels (`sift_max_pixels`) the interstate clip
+    (640x360) registered none of its frames, and the Udacity clip (960x540) kept no road points:
+    every frame null, no ground points (docs/labeling.md, "Speed at 720p"). So the default runs
+    SIFT on the full frame."""
+    from benchmarks.common import INTERSTATE, UDACITY
     from storage import open_store
 
-    assert INTERSTATE.is_file(), f"real dashcam clip missing: {INTERSTATE}"
+    source = {"interstate": INTERSTATE, "udacity": UDACITY}[clip]
+    assert source.is_file(), f"real dashcam clip missing: {source}"
     store = tmp_path / "store"
-    assert main(["label", str(INTERSTATE), "--store", str(store)]) == 0
+    assert main(["label", str(source), "--store", str(store)]) == 0
     opened = open_store(str(store))
     [video_id] = opened.videos()
     statuses = opened.label_rows(video_id, opened.latest_version())["status"].to_pylist()
