@@ -55,8 +55,8 @@ def reconstruct(
 
     SIFT on fewer pixels than the frame's (`sift_max_pixels`) that leaves most frames out of
     every model is run once more on the full frame, and the result that registers more is
-    kept: a real 640x360 clip enlarged to 1280x720 registered 0 of 74 frames under the budget,
-    74 of 74 on the full frame (docs/labeling.md, "Speed at 720p")."""
+    kept: a real 640x360 clip enlarged to 1280x720 registered 0 of its 72 keyframes under the
+    budget, all 72 on the full frame (docs/labeling.md, "Speed at 720p")."""
     config.check()
     colmap.quiet_colmap()
     if len(image_names) < config.min_model_frames:
