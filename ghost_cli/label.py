@@ -116,8 +116,27 @@ def run_label(args: argparse.Namespace) -> int:
             f"{summary.yield_:.1%}, "
             f"{summary.models} model(s), version {summary.label_version} [{state}]"
         )
+        hint = size_hint(summary, config)
+        if hint is not None:
+            print(hint)
     print(f"store: {store_uri}")
     return 1 if failures else 0
+
+
+def size_hint(summary, config) -> str | None:
+    """What to try when SfM left most of a video unregistered at a size other than the default:
+    real footage below 1280x720 mapped only when enlarged (docs/labeling.md, "Speed at 720p")."""
+    from ghost_tasks.config import FramesConfig
+
+    default = FramesConfig().size
+    with_future = summary.frames - summary.counts.get("no_future", 0)  # the frames a label could have
+    if config.frames.size == default or 2 * summary.counts.get("unregistered", 0) <= with_future:
+        return None
+    width, height = default
+    return (
+        f"hint: SfM registered too few frames at this size; real footage smaller than {width}x{height}"
+        f" often maps only when enlarged to it: try --size {width}x{height} (the default)"
+    )
 
 
 def run_export(args: argparse.Namespace) -> int:

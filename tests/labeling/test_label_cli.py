@@ -123,3 +123,34 @@ def test_the_defaults_label_the_real_dashcam_clips_enlarged_to_720p(tmp_path, cl
     [video_id] = opened.videos()
     statuses = opened.label_rows(video_id, opened.latest_version())["status"].to_pylist()
     assert statuses.count("ok") >= 0.9 * (len(statuses) - statuses.count("no_future")) > 0
+
+
+def test_a_video_sfm_leaves_unregistered_at_a_small_size_gets_a_hint(tmp_path, capsys):
+    folder = tmp_path / "noise"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    for index in range(80):  # noise: features, but no two frames match
+        cv2.imwrite(str(folder / f"{index:06d}.png"), rng.integers(0, 256, (180, 320, 3), dtype=np.uint8))
+    assert main(["label", str(folder), "--store", str(tmp_path / "s"), "--size", "native"]) == 0
+    out = capsys.readouterr().out
+    assert "unregistered 30" in out and "yield 0.0%" in out  # the last 50 have no 5 s future
+    assert "hint: SfM registered too few frames at this size" in out and "try --size 1280x720" in out
+
+
+def test_the_size_hint_names_the_default_only_for_an_unregistered_video_at_another_size():
+    from types import SimpleNamespace
+
+    from ghost_cli.label import size_hint
+    from ghost_tasks.config import FramesConfig
+
+    def summary(unregistered: int) -> SimpleNamespace:
+        counts = {"ok": 100 - unregistered, "unregistered": unregistered, "no_future": 50}
+        return SimpleNamespace(frames=150, counts=counts)
+
+    def config(size) -> SimpleNamespace:
+        return SimpleNamespace(frames=FramesConfig(size=size))
+
+    assert size_hint(summary(60), config(None)) is not None
+    assert size_hint(summary(60), config((640, 360))) is not None
+    assert size_hint(summary(60), config((1280, 720))) is None  # the default already
+    assert size_hint(summary(50), config(None)) is None  # half or more registered
