@@ -412,7 +412,7 @@ def _check_same_model(state: dict[str, Any], config: TrainConfig, path: Any) -> 
     if encoder_name(saved.model) != encoder_name(config.model) or saved.model.arch != config.model.arch:
         raise InputError(
             f"checkpoint {path} is a {saved.model.arch} ({encoder_name(saved.model)}), not "
-            f"{config.model.arch}"
+            f"{config.model.arch}: pass --arch {saved.model.arch}"
         )
     trained_with, expected = checkpoint_normalization(state), normalization(config.model)
     if trained_with != expected:

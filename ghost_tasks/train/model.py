@@ -1,5 +1,8 @@
 """Path-proposal networks: smp UNet-ResNet34 (the paper's), SegFormer and two light UNets, one logit channel.
 
+The default is the UNet-MobileNetV2, whose ImageNet weights install from PyPI: on held-out real
+footage it scored highest (ModelConfig.arch); the paper's ResNet34 has no offline ImageNet weights.
+
 Encoders start from ImageNet weights found on this machine, never downloaded: an explicit
 file; else, for an architecture whose registry entry names a weights package, that installed
 PyPI distribution's file, its SHA-256 checked (missing or different: an error saying which pip
@@ -31,7 +34,11 @@ _WARNED: set[str] = set()  # encoders whose missing weights were already reporte
 
 @dataclass(frozen=True)
 class ModelConfig:
-    arch: str = "unet-resnet34"  # paper, Trajectory as Segmentation: UNet, ResNet34 encoder
+    # Not the paper's UNet-ResNet34 (`--arch unet-resnet34`): measured best on held-out real KITTI
+    # (benchmarks/learn_real.py, 320x96, 10 epochs, seeds 0/1): MobileNetV2 from ImageNet 0.639 /
+    # 0.571, the paper's ResNet34 from random init (no ImageNet weights install offline) 0.601 /
+    # 0.561, MobileNetV2 from random init 0.545 / 0.555, mean mask 0.462, straight ribbon 0.534.
+    arch: str = "unet-mobilenetv2"
     segformer_encoder: str = (
         "mit_b2"  # paper names SegFormer without a size; B2 ~ UNet-R34 size (24.7M vs 24.4M params)
     )
@@ -138,6 +145,18 @@ ARCHITECTURES: dict[str, Architecture] = {
         ),
     ),
 }
+
+
+def no_deps_requirements() -> list[str]:
+    """`name==version` of the weights packages pip must install with `--no-deps` (their metadata
+    pins an old torch, so no extra can list them): the Makefile and Dockerfiles read this list."""
+    return sorted(
+        {
+            f"{arch.weights.distribution}=={arch.weights.version}"
+            for arch in ARCHITECTURES.values()
+            if arch.weights is not None and arch.weights.no_deps
+        }
+    )
 
 
 def architecture(config: ModelConfig) -> Architecture:

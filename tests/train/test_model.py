@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 
 import pytest
 import torch
@@ -10,6 +11,8 @@ import torch
 from ghost_tasks.errors import InputError
 from ghost_tasks.train import model as model_module
 from ghost_tasks.train.model import ModelConfig, build_model, find_encoder_weights
+
+RESNET34 = ModelConfig(arch="unet-resnet34")  # the paper's: ImageNet weights from the caches only
 
 
 @pytest.fixture
@@ -40,7 +43,7 @@ def test_unet_loads_torchvision_file_from_torch_hub_cache(empty_caches):
     folder = empty_caches / "torch" / "hub" / "checkpoints"
     folder.mkdir(parents=True)
     torch.save(state, folder / "resnet34-b627a593.pth")
-    model = build_model(ModelConfig())
+    model = build_model(RESNET34)
     assert_encoder_holds(model, state)
 
 
@@ -57,33 +60,33 @@ def test_unet_loads_smp_hub_entry_from_hf_cache(empty_caches):
     (repo / "refs").mkdir()
     (repo / "refs" / "main").write_text(settings["revision"])
     assert find_encoder_weights("resnet34") == snapshot / "model.safetensors"
-    assert_encoder_holds(build_model(ModelConfig()), state)
+    assert_encoder_holds(build_model(RESNET34), state)
 
 
 def test_explicit_weights_file_wins_and_bad_files_are_input_errors(empty_caches):
     state = random_resnet34_classifier()
     path = empty_caches / "r34.pth"
     torch.save({"state_dict": state}, path)
-    assert_encoder_holds(build_model(ModelConfig(encoder_weights=str(path))), state)
+    assert_encoder_holds(build_model(replace(RESNET34, encoder_weights=str(path))), state)
 
     with pytest.raises(InputError, match="does not exist"):
-        build_model(ModelConfig(encoder_weights=str(empty_caches / "missing.pth")))
+        build_model(replace(RESNET34, encoder_weights=str(empty_caches / "missing.pth")))
     wrong = empty_caches / "wrong.pth"
     torch.save({"conv1.weight": torch.zeros(1)}, wrong)
     with pytest.raises(InputError, match="do not fit"):
-        build_model(ModelConfig(encoder_weights=str(wrong)))
+        build_model(replace(RESNET34, encoder_weights=str(wrong)))
 
 
 def test_no_weights_warns_once_and_uses_random_init(empty_caches, caplog):
     with caplog.at_level(logging.WARNING, logger="ghost_tasks.train.model"):
-        build_model(ModelConfig())
-        build_model(ModelConfig())
+        build_model(RESNET34)
+        build_model(RESNET34)
     warnings = [r for r in caplog.records if "random init" in r.getMessage()]
     assert len(warnings) == 1
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="ghost_tasks.train.model"):
         model_module._WARNED.clear()
-        build_model(ModelConfig(pretrained=False))
+        build_model(replace(RESNET34, pretrained=False))
     assert not caplog.records
 
 

@@ -132,9 +132,18 @@ def test_a_missing_package_is_one_line_naming_the_pip_command(arch, command, mon
     build_model(ModelConfig(arch=arch, pretrained=False))  # random init never looks
 
 
+def test_the_default_network_starts_from_the_mobilenet_package_weights():
+    need(MOBILENET)
+    model = build_model(ModelConfig())
+    state = file_state(MOBILENET)
+    own = model.encoder.state_dict()
+    assert own and all(torch.equal(own[name], state[name]) for name in own)
+
+
 def test_cli_reports_a_missing_weights_package_in_one_line(store_uri, tmp_path, monkeypatch, capsys):
     uninstall(MOBILENET, monkeypatch)
-    argv = ["train", "--store", store_uri, "--run-dir", str(tmp_path / "r"), "--arch", MOBILENET]
+    # no --arch: the default network's weights package is the one missing
+    argv = ["train", "--store", store_uri, "--run-dir", str(tmp_path / "r")]
     argv += ["--size", "256x128", "--device", "cpu", "--workers", "0"]
     assert ghost(argv) == 2
     err = capsys.readouterr().err.strip()

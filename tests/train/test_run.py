@@ -97,7 +97,8 @@ def test_finetune_from_init_checkpoint(trained, tmp_path):
         )
     )
     assert read_metrics(Path(finetuned.run_dir))[0]["epoch"] == 1
-    with pytest.raises(InputError, match="segformer"):
+    # the error names the arch to pass: a checkpoint from before the default changed still loads
+    with pytest.raises(InputError, match=f"not segformer: pass --arch {config.model.arch}"):
         train(
             tiny_config(
                 config.store,
