@@ -8,8 +8,9 @@ future counted as 0), how many runs differ from the first, and which stage's out
 scored against the ego lane drawn on them (tests/data/lanes) and against each other.
 
 Which clips were tuned on (docs/labeling.md, "What is tuned and what is held out"): the sweep,
-KITTI-03 0-299 and the Udacity clip; never tuned on: KITTI-03 300-800, the interstate clip and
-the held-out renders. Prints a table; writes benchmarks/results/label_stability.json.
+KITTI-03 0-299, the Udacity clip and both dashcam clips at their own size (`*_native`, labeled with
+`--size native`); never tuned on: KITTI-03 300-800, the interstate clip (enlarged to 1280x720, the
+default) and the held-out renders. Prints a table; writes benchmarks/results/label_stability.json.
 
     .venv/bin/python benchmarks/label_stability.py                          # everything, 5 runs
     .venv/bin/python benchmarks/label_stability.py --clips udacity,ho_narrow_low_slow --runs 2
@@ -54,10 +55,14 @@ from benchmarks.common import (
 from ghost_tasks import geometry
 
 SWEEP_FRAMES = 180  # the sweep's clip length (benchmarks/label_sweep.py), every clip thinned
-TUNED = {f"sweep_{name}" for name in SWEEP} | {"kitti03_0_299", "udacity"}
+# The dashcam clips labeled at their own size (`ghost label --size native`: 640x360 and 960x540)
+# instead of enlarged to 1280x720. `sfm.reconstruct`'s small-frame retry was designed on the
+# interstate clip at its own size, so both count as tuned on.
+NATIVE = ("interstate_native", "udacity_native")
+TUNED = {f"sweep_{name}" for name in SWEEP} | {"kitti03_0_299", "udacity", *NATIVE}
 CLIPS = (
     [f"sweep_{name}" for name in SWEEP]
-    + ["kitti03_0_299", "kitti03_300_800", "udacity", "interstate"]
+    + ["kitti03_0_299", "kitti03_300_800", "udacity", "interstate", *NATIVE]
     + list(HELDOUT_RENDERS)
 )
 
@@ -83,18 +88,19 @@ def clip_source(name: str, work: Path, frames: int = 0) -> tuple[str, dict]:
         "udacity": (UDACITY, "udacity_solidWhiteRight.json"),
         "interstate": (INTERSTATE, "dashcam_interstate_driving.json"),
     }
-    video, fixture = lanes[name]
+    video, fixture = lanes[name.removesuffix("_native")]
     return str(video), {"lanes": LANES / fixture}
 
 
-def run_once(source: str, store_uri: str, sfm: dict | None = None) -> float:
-    """`ghost label`'s defaults, with `sfm` (SfmConfig fields) changed where a lever is measured."""
+def run_once(source: str, store_uri: str, sfm: dict | None = None, native: bool = False) -> float:
+    """`ghost label`'s defaults (`--size native` with `native`), with `sfm` (SfmConfig fields)
+    changed where a lever is measured."""
     from dataclasses import replace
 
     from ghost_tasks.pipeline import label_video
     from ghost_tasks.settings import label_config
 
-    config = label_config({})
+    config = label_config({"size": "native"} if native else {})
     config = replace(config, sfm=replace(config.sfm, **(sfm or {})))
     started = time.perf_counter()
     label_video(source, store_uri, config)
@@ -114,7 +120,7 @@ def measure_clip(name: str, runs: int, work: Path, frames: int = 0, sfm: dict | 
     for run in range(runs):
         store = work / "stores" / name / f"run{run}"
         shutil.rmtree(store, ignore_errors=True)
-        seconds = run_once(source, str(store), sfm)
+        seconds = run_once(source, str(store), sfm, name in NATIVE)
         row = {"seconds": seconds, "digests": stage_digests(str(store))}
         if "truth" in scoring:
             row |= store_scores(str(store), scoring["truth"])

@@ -75,6 +75,11 @@ class SfmConfig:
     # nothing on video: 0 extracts 3.8x and maps 1.6x faster, every frame still registered
     # (docs/labeling.md, "SfM").
     first_octave: int = 0
+    # COLMAP's pixel thresholds (two-view RANSAC 4 px; mapper: initial pair 4, absolute pose 12,
+    # observation filter 4) are multiplied by this; 1 keeps COLMAP's. The small-frame retry
+    # (`sfm.reconstruct`) sets 0.5 with first_octave -1: SIFT then sees the frame enlarged 2x,
+    # and the thresholds keep their size in those pixels.
+    pixel_error_scale: float = 1.0
     # COLMAP's SIFT gives a place up to 2 orientations (2 features there): 1000 kept places are
     # ~1050-1600 features. 1 made matching (quadratic in features) cheaper at the same IoU on
     # KITTI-03 0-299 and a 1280x720 clip, but with `sift_max_pixels` it lost 5 of the 51 frames of
@@ -170,6 +175,8 @@ class SfmConfig:
         ):
             if value not in choices:
                 raise InputError(f"{flag} must be one of {', '.join(choices)}, got {value!r}")
+        if not self.pixel_error_scale > 0:
+            raise InputError(f"pixel_error_scale must be above 0, got {self.pixel_error_scale}")
         if self.sift_max_pixels is not None and self.sift_max_pixels < 64 * 64:
             raise InputError(f"sift_max_pixels must be at least {64 * 64}, got {self.sift_max_pixels}")
         if self.map_every < 1:

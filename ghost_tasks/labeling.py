@@ -114,7 +114,7 @@ def label_unit(
             bent=lambda mapping: mapping.implausible,
             kept_by=lambda mapping: mapping.ok,
             frames=len(first.labels),
-            config=config.sfm,
+            config=first.sfm.config or config.sfm,  # a retry's settings made those features
             what=detail,
         )
         if note is not None:

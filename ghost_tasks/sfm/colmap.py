@@ -138,6 +138,7 @@ def match(database: Path, config: SfmConfig, progress: Progress | None = None) -
     verification = pycolmap.TwoViewGeometryOptions()
     verification.min_num_inliers = config.min_num_inliers
     verification.ransac.random_seed = config.random_seed
+    verification.ransac.max_error *= config.pixel_error_scale
     # Pairs the sequential matcher will try: each frame with its `overlap` successors.
     pairs = sum(min(config.overlap, num_images - 1 - index) for index in range(num_images))
     with Watcher(progress, Stage.MATCH, max(pairs, 1), count_rows(database, "two_view_geometries")):
@@ -197,6 +198,7 @@ def map_frames(
         options.ba_global_points_ratio = config.ba_global_points_ratio
         options.ba_global_max_num_iterations = config.ba_global_max_iterations
         options.mapper.ba_global_ignore_redundant_points3D = config.ba_global_ignore_redundant_points
+        scale_pixel_errors(options.mapper, config)
         if thinned:
             options.image_names = mapped
         if relaxed:
@@ -254,6 +256,7 @@ def register_between(database: Path, attempt: Attempt, config: SfmConfig) -> tup
         options.abs_pose_refine_extra_params = False
         options.num_threads = SOLVER_THREADS
         options.random_seed = config.random_seed
+        scale_pixel_errors(options, config)
         triangulation = pipeline.get_triangulation()
         remaining = list(skipped)
         for reconstruction in sorted(attempt.reconstructions.values(), key=lambda rec: -rec.num_reg_images()):
@@ -285,6 +288,13 @@ def register_between(database: Path, attempt: Attempt, config: SfmConfig) -> tup
     return replace(
         attempt, registered=attempt.registered + registered, reprojection_error=float(np.mean(errors))
     ), note
+
+
+def scale_pixel_errors(mapper_options, config: SfmConfig) -> None:
+    """COLMAP's mapper thresholds in pixels, times `pixel_error_scale` (1: unchanged)."""
+    mapper_options.init_max_error *= config.pixel_error_scale
+    mapper_options.abs_pose_max_error *= config.pixel_error_scale
+    mapper_options.filter_max_reproj_error *= config.pixel_error_scale
 
 
 def adjust_mapper_globally(mapper, pipeline, options, config: SfmConfig) -> None:

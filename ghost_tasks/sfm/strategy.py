@@ -24,7 +24,7 @@ from typing import TypeVar
 import numpy as np
 
 from ghost_tasks.camera import FISHEYE_MODELS
-from ghost_tasks.config import SfmConfig
+from ghost_tasks.config import FramesConfig, SfmConfig
 from ghost_tasks.progress import Progress, ProgressEvent, Stage
 from ghost_tasks.sfm import colmap
 from ghost_tasks.sfm.database import camera_size, default_params, num_images, set_camera
@@ -53,10 +53,13 @@ def reconstruct(
     frames the mapper left out are registered by PnP. Units in threads of one process extract
     side by side and take turns for the rest (`colmap.random_turn`); QUEUED while one waits.
 
-    SIFT on fewer pixels than the frame's (`sift_max_pixels`) that leaves most frames out of
-    every model is run once more on the full frame, and the result that registers more is
-    kept: a real 640x360 clip enlarged to 1280x720 registered 0 of its 72 keyframes under the
-    budget, all 72 on the full frame (docs/labeling.md, "Speed at 720p")."""
+    A unit whose SIFT saw fewer pixels than a real dashcam frame needs, and that leaves most
+    frames out of every model, is extracted, matched and mapped once more (`_another_look`), and
+    the result that registers more is kept, with the config that made it (`SfmResult.config`,
+    which remaps then start from). Measured on real clips (docs/labeling.md, "Speed at 720p"): a
+    640x360 clip enlarged to 1280x720 registered 0 of its 72 keyframes under the pixel budget, all
+    72 on the full frame; the same clip at its own 640x360 registered none, all with SIFT on the
+    frame enlarged 2x and COLMAP's pixel thresholds halved."""
     config.check()
     colmap.quiet_colmap()
     if len(image_names) < config.min_model_frames:
@@ -66,22 +69,38 @@ def reconstruct(
         result = _extract_and_reconstruct(image_dir, image_names, work_dir, config, progress, features)
     except SfmFailure as error:  # the global mapper's self-calibration found no camera
         result, failure = None, error
-    if features is not None or not _sift_scaled_down(work_dir / "features.db", config):
-        if failure is not None:
+    look = None if features is not None else _another_look(work_dir / "features.db", config)
+    registered = 0 if result is None else _registered(result)
+    if look is None or registered >= RETRY_BELOW * len(image_names):
+        if result is None:
             raise failure
         return result
-    registered = 0 if result is None else _registered(result)
-    if registered >= RETRY_BELOW * len(image_names):
-        return result
-    full_frame = replace(config, sift_max_pixels=None)
-    retry = _extract_and_reconstruct(image_dir, image_names, work_dir / "full_frame", full_frame, progress)
-    note = (
-        f"SIFT within {config.sift_max_pixels} pixels registered {registered}/{len(image_names)} frames; "
-        f"on the full frame {_registered(retry)}"
-    )
+    first, then, folder, retry_config = look
+    retry = _extract_and_reconstruct(image_dir, image_names, work_dir / folder, retry_config, progress)
+    note = f"{first} registered {registered}/{len(image_names)} frames; {then} {_registered(retry)}"
     logger.info(note)
     kept = retry if result is None or _registered(retry) > registered else result
     return replace(kept, notes=(*kept.notes, note))
+
+
+def _another_look(database: Path, config: SfmConfig) -> tuple[str, str, str, SfmConfig] | None:
+    """How else to extract a unit that registered too few frames, or None: (what ran, what runs
+    instead, its scratch folder, its config).
+
+    - SIFT under the pixel budget: the full frame.
+    - A frame smaller than the paper's 1280x720 (FramesConfig.size) at SIFT's first octave 0:
+      SIFT on the frame enlarged 2x (first_octave -1) and COLMAP's pixel thresholds halved,
+      i.e. SfM as on a frame twice the size. Real footage is not always labeled enlarged to
+      720p (`--size native`), and there SIFT at octave 0 kept 207 features per 640x360 frame
+      against 643 per 1280x720 one."""
+    if _sift_scaled_down(database, config):
+        full_frame = replace(config, sift_max_pixels=None)
+        return f"SIFT within {config.sift_max_pixels} pixels", "on the full frame", "full_frame", full_frame
+    size = camera_size(database)
+    if config.first_octave == 0 and max(size) < max(FramesConfig().size):
+        enlarged = replace(config, first_octave=-1, pixel_error_scale=config.pixel_error_scale / 2)
+        return f"SIFT on the {size[0]}x{size[1]} frame", "on the frame enlarged 2x", "enlarged", enlarged
+    return None
 
 
 def _extract_and_reconstruct(
@@ -100,9 +119,10 @@ def _extract_and_reconstruct(
         shutil.copyfile(features, database)
     queued = None if progress is None else lambda: progress(ProgressEvent(Stage.QUEUED, 0, 1))
     with colmap.random_turn(config.random_seed, on_wait=queued):
-        return _match_and_reconstruct(
+        result = _match_and_reconstruct(
             database, image_dir, image_names, work_dir, config, progress, features is None
         )
+    return replace(result, config=config)
 
 
 def _sift_scaled_down(database: Path, config: SfmConfig) -> bool:

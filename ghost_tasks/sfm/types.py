@@ -4,11 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ghost_tasks.camera import Camera
 from ghost_tasks.errors import GhostError
+
+if TYPE_CHECKING:
+    from ghost_tasks.config import SfmConfig
 
 
 class SfmFailure(GhostError):
@@ -42,6 +46,9 @@ class SfmResult:
     model_dirs: tuple[Path, ...]  # COLMAP binary models, same order as `models`
     notes: tuple[str, ...]  # why a fallback or choice was made, for the QC summary
     database: Path | None = None  # features and matches, for mapping again (`reconstruct(features=)`)
+    # The settings that made `database` and the models: the caller's, or a retry's
+    # (`strategy._another_look`); mapping again from `database` starts from these.
+    config: SfmConfig | None = None
 
 
 @dataclass(frozen=True)

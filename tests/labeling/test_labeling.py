@@ -66,6 +66,26 @@ def test_a_bent_mapping_is_mapped_again_from_its_own_features(
     )
 
 
+def test_a_retry_s_settings_are_what_the_unit_is_mapped_again_with(
+    frame_paths, tmp_path, straight_drive, monkeypatch
+):
+    """`sfm.reconstruct` may extract a unit again with other settings (a small frame, enlarged);
+    mapping again from those features keeps that retry's thresholds."""
+    enlarged = replace(LabelConfig().sfm, first_octave=-1, pixel_error_scale=0.5)
+
+    class RetriedSfm(StandInSfm):
+        def __call__(self, *args, **kwargs):
+            return replace(super().__call__(*args, **kwargs), config=enlarged)
+
+    sfm = RetriedSfm(straight_drive(frames=FRAMES, yaw_deg=40.0), straight_drive(frames=FRAMES))
+    monkeypatch.setattr(labeling, "reconstruct", sfm)
+    label(frame_paths, tmp_path)
+    (first, _, _), (second, _, features) = sfm.calls
+    assert first.pixel_error_scale == 1.0 and features is not None
+    assert second.pixel_error_scale == 0.5 and second.first_octave == -1
+    assert not second.relaxed_init_first  # still the remap's own change
+
+
 def test_the_mapping_with_most_ok_labels_is_kept(frame_paths, tmp_path, straight_drive, monkeypatch):
     bent = straight_drive(frames=FRAMES, yaw_deg=40.0)
     sfm = StandInSfm(bent, bent, bent, bent)

@@ -3,6 +3,7 @@
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -312,6 +313,8 @@ def test_a_pixel_budget_that_registers_too_few_frames_gets_the_full_frame(tmp_pa
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2)
     full_frame = reconstruct(FORWARD / "image_l", names, tmp_path / "full", config)
+    # Its own 1242x375 (under 1280 wide) registers: not extracted again enlarged either.
+    assert not (tmp_path / "full" / "enlarged").exists() and full_frame.config == config
     budget = reconstruct(
         FORWARD / "image_l", names, tmp_path / "budget", replace(config, sift_max_pixels=64 * 64)
     )
@@ -326,6 +329,61 @@ def test_a_pixel_budget_that_registers_too_few_frames_gets_the_full_frame(tmp_pa
     )
     assert fits.models and not (tmp_path / "fits" / "full_frame").exists()
     assert not [note for note in fits.notes if note.startswith("SIFT within")]
+
+
+def shrunk_excerpt(folder: Path, width: int) -> list[str]:
+    """The KITTI excerpt's frames, area-averaged to `width` wide, in `folder`."""
+    folder.mkdir(parents=True)
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
+    for name in names:
+        image = cv2.imread(str(FORWARD / "image_l" / name))
+        size = (width, round(image.shape[0] * width / image.shape[1]))
+        cv2.imwrite(str(folder / name), cv2.resize(image, size, interpolation=cv2.INTER_AREA))
+    return names
+
+
+def test_a_small_frame_that_registers_too_few_frames_is_mapped_as_at_twice_its_size(tmp_path):
+    """A real 640x360 clip at its own size registered none of its frames, all with SIFT on the
+    frame enlarged 2x and COLMAP's pixel thresholds halved. The KITTI excerpt at 310x94 does the
+    same (0 of 51 at octave 0): the unit is extracted again that way, and that kept."""
+    names = shrunk_excerpt(tmp_path / "small", 310)
+    config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2)
+    result = reconstruct(tmp_path / "small", names, tmp_path / "sfm", config)
+    assert f"SIFT on the 310x94 frame registered 0/{len(names)} frames; on the frame enlarged 2x 51" in (
+        result.notes
+    )
+    assert result.models and result.models[0].num_frames == 51
+    assert result.database == tmp_path / "sfm" / "enlarged" / "features.db"  # remaps use these
+    assert (result.config.first_octave, result.config.pixel_error_scale) == (-1, 0.5)
+
+
+def test_the_pixel_error_scale_reaches_colmap_s_thresholds(tmp_path, monkeypatch):
+    import pycolmap
+
+    seen = {}
+    match, mapping = pycolmap.match_sequential, pycolmap.incremental_mapping
+
+    def spy_match(database, **kwargs):
+        seen["ransac"] = kwargs["verification_options"].ransac.max_error
+        return match(database, **kwargs)
+
+    def spy_mapping(database, image_dir, out_dir, options, **kwargs):
+        mapper = options.mapper
+        seen["mapper"] = (mapper.init_max_error, mapper.abs_pose_max_error, mapper.filter_max_reproj_error)
+        return mapping(database, image_dir, out_dir, options, **kwargs)
+
+    monkeypatch.setattr(pycolmap, "match_sequential", spy_match)
+    monkeypatch.setattr(pycolmap, "incremental_mapping", spy_mapping)
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))[:30]
+    config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2, pixel_error_scale=0.5)
+    reconstruct(FORWARD / "image_l", names, tmp_path / "sfm", config)
+    defaults = pycolmap.IncrementalMapperOptions()
+    assert seen["ransac"] == pycolmap.TwoViewGeometryOptions().ransac.max_error / 2 == 2.0
+    assert seen["mapper"] == (
+        defaults.init_max_error / 2,
+        defaults.abs_pose_max_error / 2,
+        defaults.filter_max_reproj_error / 2,
+    )
 
 
 def test_units_in_threads_take_turns_and_map_as_each_does_alone(tmp_path, monkeypatch):
