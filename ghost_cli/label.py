@@ -124,8 +124,9 @@ def run_label(args: argparse.Namespace) -> int:
 
 
 def size_hint(summary, config) -> str | None:
-    """What to try when SfM left most of a video unregistered at a size other than the default:
-    real footage below 1280x720 mapped only when enlarged (docs/labeling.md, "Speed at 720p")."""
+    """What to try when SfM, its small-frame retry included, left most of a video unregistered at
+    a size other than the default: real footage below 1280x720 mapped more often enlarged to it
+    (docs/labeling.md, "Speed at 720p")."""
     from ghost_tasks.config import FramesConfig
 
     default = FramesConfig().size
