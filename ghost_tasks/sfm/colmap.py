@@ -18,7 +18,7 @@ from ghost_tasks.config import SfmConfig
 from ghost_tasks.errors import GhostError
 from ghost_tasks.progress import Progress, Stage
 from ghost_tasks.sfm.database import all_names, camera_size, default_params, num_images, open_database
-from ghost_tasks.sfm.progress import Watcher, count_rows
+from ghost_tasks.sfm.progress import Watcher
 from ghost_tasks.sfm.types import Attempt
 
 logger = logging.getLogger(__name__)
@@ -30,6 +30,13 @@ REFIT_MAX_ERROR_PX = 100.0  # a refit worse than this diverged
 # Extraction keeps `num_threads`: its features are the same at any count once image ids are fixed.
 MATCH_THREADS = 1
 SOLVER_THREADS = 1
+# COLMAP calls on this many frames (extraction) or pairs (matching) at a time, so progress is
+# counted as each returns: polling COLMAP's database from Python instead opened it with a second
+# SQLite library in the process, which truncated the WAL index COLMAP had mapped (a SIGBUS in
+# COLMAP, three times; docs/labeling.md, "Reproducible labels"). A frame's keypoints and a pair's
+# matches do not depend on the other frames or pairs of a call.
+EXTRACT_BATCH_FRAMES = 64
+MATCH_BATCH_PAIRS = 250
 # COLMAP seeds the C library's process-wide `rand()` each time any thread seeds its own generator
 # (colmap/math/random.cc, `SetPRNGSeed`; a thread's first draw seeds it), so two units matched and
 # mapped at once in threads of one process perturb each other: KITTI-03 frames 300-649 mapped to
@@ -100,16 +107,20 @@ def extract_features(
     long_side = sift_long_side(camera_size(database), config.sift_max_pixels)
     if long_side is not None:
         extraction.max_image_size = long_side
-    with Watcher(progress, Stage.EXTRACT, len(image_names), count_rows(database, "keypoints")):
-        pycolmap.extract_features(
-            database,
-            image_dir,
-            image_names=list(image_names),
-            camera_mode=pycolmap.CameraMode.SINGLE,
-            reader_options=reader,
-            extraction_options=extraction,
-            device=device(config),
-        )
+    extracted = [0]
+    with Watcher(progress, Stage.EXTRACT, len(image_names), lambda: extracted[0]):
+        for start in range(0, len(image_names), EXTRACT_BATCH_FRAMES):
+            batch = list(image_names[start : start + EXTRACT_BATCH_FRAMES])
+            pycolmap.extract_features(
+                database,
+                image_dir,
+                image_names=batch,
+                camera_mode=pycolmap.CameraMode.SINGLE,
+                reader_options=reader,
+                extraction_options=extraction,
+                device=device(config),
+            )
+            extracted[0] += len(batch)
 
 
 def sift_long_side(frame_size: tuple[int, int], max_pixels: int | None) -> int | None:
@@ -122,33 +133,48 @@ def sift_long_side(frame_size: tuple[int, int], max_pixels: int | None) -> int |
 
 
 def match(database: Path, config: SfmConfig, progress: Progress | None = None) -> None:
+    """Match each frame with its sequential neighbours and verify the pairs, on one COLMAP thread.
+
+    COLMAP's multi-threaded matcher is not repeatable, and neither were blocks of pairs matched
+    side by side in threads of one process (docs/labeling.md, "Reproducible labels"). The pairs
+    go to COLMAP MATCH_BATCH_PAIRS at a time, so progress is counted as each batch returns; a
+    pair's matches and geometry on one thread do not depend on the other pairs of a call."""
     import pycolmap
 
-    with open_database(database) as db:
-        db.clear_matches()
-        db.clear_two_view_geometries()
-        num_images = db.num_images()
-    matching = pycolmap.FeatureMatchingOptions()
-    matching.sift.max_ratio = config.max_ratio
-    matching.num_threads = MATCH_THREADS
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = config.overlap
     pairing.quadratic_overlap = config.quadratic_overlap
-    pairing.num_threads = MATCH_THREADS
+    with open_database(database) as db:
+        db.clear_matches()
+        db.clear_two_view_geometries()
+        names = {image.image_id: image.name for image in db.read_all_images()}
+        pairs = pycolmap.SequentialPairGenerator(pairing, db).all_pairs()
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.sift.max_ratio = config.max_ratio
+    matching.num_threads = MATCH_THREADS
     verification = pycolmap.TwoViewGeometryOptions()
     verification.min_num_inliers = config.min_num_inliers
     verification.ransac.random_seed = config.random_seed
     verification.ransac.max_error *= config.pixel_error_scale
-    # Pairs the sequential matcher will try: each frame with its `overlap` successors.
-    pairs = sum(min(config.overlap, num_images - 1 - index) for index in range(num_images))
-    with Watcher(progress, Stage.MATCH, max(pairs, 1), count_rows(database, "two_view_geometries")):
-        pycolmap.match_sequential(
-            database,
-            matching_options=matching,
-            pairing_options=pairing,
-            verification_options=verification,
-            device=device(config),
-        )
+    pair_list = database.with_suffix(".pairs.txt")
+    matched = [0]
+    try:
+        with Watcher(progress, Stage.MATCH, max(len(pairs), 1), lambda: matched[0]):
+            for start in range(0, len(pairs), MATCH_BATCH_PAIRS):
+                batch = pairs[start : start + MATCH_BATCH_PAIRS]
+                pair_list.write_text("".join(f"{names[first]} {names[second]}\n" for first, second in batch))
+                pairing_options = pycolmap.ImportedPairingOptions()
+                pairing_options.match_list_path = str(pair_list)
+                pycolmap.match_image_pairs(
+                    database,
+                    matching_options=matching,
+                    pairing_options=pairing_options,
+                    verification_options=verification,
+                    device=device(config),
+                )
+                matched[0] += len(batch)
+    finally:
+        pair_list.unlink(missing_ok=True)
 
 
 def mapped_names(database: Path, config: SfmConfig) -> list[str]:

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import logging
-import sqlite3
 import threading
 from collections.abc import Callable
-from pathlib import Path
 
 from ghost_tasks.progress import Progress, ProgressEvent, Stage
 
@@ -18,9 +16,9 @@ PROGRESS_INTERVAL_S = 10.0  # a long SfM stage reports at least this often (CLI 
 class Watcher:
     """Sends a ProgressEvent every PROGRESS_INTERVAL_S while a COLMAP call runs.
 
-    `count()` is polled from this thread: rows of the feature database (read-only SQLite, so
-    COLMAP's writer is never blocked) or the mapper's registrations. Errors while polling
-    (a locked database) keep the last count; the watcher never fails the reconstruction."""
+    `count()` is polled from this thread: frames or pairs of the COLMAP calls returned so far, or
+    the mapper's registrations; never COLMAP's database, which only COLMAP's own SQLite may open
+    while COLMAP writes it (`colmap.EXTRACT_BATCH_FRAMES`)."""
 
     def __init__(self, progress: Progress | None, stage: Stage, total: int, count: Callable[[], int]) -> None:
         self.progress, self.stage, self.total, self.count = progress, stage, total, count
@@ -29,10 +27,7 @@ class Watcher:
         self.thread = threading.Thread(target=self._run, name=f"sfm-progress-{stage.value}", daemon=True)
 
     def _poll(self) -> None:
-        try:
-            self.done = min(max(int(self.count()), self.done), self.total)
-        except (sqlite3.Error, OSError):
-            pass
+        self.done = min(max(int(self.count()), self.done), self.total)
         if self.progress is not None:
             self.progress(ProgressEvent(self.stage, self.done, self.total))
         logger.debug("sfm %s: %d/%d", self.stage.value, self.done, self.total)
@@ -53,11 +48,3 @@ class Watcher:
         if exc[0] is None:
             self.done = self.total if self.stage is not Stage.MAP else self.done
             self._poll()
-
-
-def count_rows(database: Path, table: str) -> Callable[[], int]:
-    def count() -> int:
-        with sqlite3.connect(f"file:{database}?mode=ro", uri=True, timeout=0.5) as connection:
-            return int(connection.execute(f"SELECT COUNT(*) FROM {table}").fetchone()[0])
-
-    return count

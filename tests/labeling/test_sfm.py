@@ -1,5 +1,8 @@
 """SfM on real footage: the forward-motion KITTI excerpt that COLMAP's default init cannot start."""
 
+import shutil
+import sqlite3
+from contextlib import closing
 from dataclasses import replace
 from pathlib import Path
 
@@ -165,20 +168,6 @@ def test_the_watcher_reports_while_a_silent_call_runs(monkeypatch):
     assert len(heartbeats) >= 3 and heartbeats == sorted(
         heartbeats
     )  # reported during the call, never backwards
-
-
-def test_the_watcher_survives_a_locked_or_missing_database(tmp_path, monkeypatch):
-    from ghost_tasks.sfm import progress as sfm_progress
-
-    monkeypatch.setattr(sfm_progress, "PROGRESS_INTERVAL_S", 0.01)
-    events = []
-    with sfm_progress.Watcher(
-        events.append, Stage.MATCH, 5, sfm_progress.count_rows(tmp_path / "none.db", "matches")
-    ):
-        import time
-
-        time.sleep(0.05)
-    assert events[0] == ProgressEvent(Stage.MATCH, 0, 5) and events[-1] == ProgressEvent(Stage.MATCH, 5, 5)
 
 
 def test_the_mapper_gets_the_video_settings_of_the_config(tmp_path, monkeypatch):
@@ -361,7 +350,7 @@ def test_the_pixel_error_scale_reaches_colmap_s_thresholds(tmp_path, monkeypatch
     import pycolmap
 
     seen = {}
-    match, mapping = pycolmap.match_sequential, pycolmap.incremental_mapping
+    match, mapping = pycolmap.match_image_pairs, pycolmap.incremental_mapping
 
     def spy_match(database, **kwargs):
         seen["ransac"] = kwargs["verification_options"].ransac.max_error
@@ -372,7 +361,7 @@ def test_the_pixel_error_scale_reaches_colmap_s_thresholds(tmp_path, monkeypatch
         seen["mapper"] = (mapper.init_max_error, mapper.abs_pose_max_error, mapper.filter_max_reproj_error)
         return mapping(database, image_dir, out_dir, options, **kwargs)
 
-    monkeypatch.setattr(pycolmap, "match_sequential", spy_match)
+    monkeypatch.setattr(pycolmap, "match_image_pairs", spy_match)
     monkeypatch.setattr(pycolmap, "incremental_mapping", spy_mapping)
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))[:30]
     config = SfmConfig(camera_model="SIMPLE_RADIAL", num_threads=2, pixel_error_scale=0.5)
@@ -459,31 +448,134 @@ def test_a_unit_that_waits_for_the_turn_says_so_and_gets_it_after(monkeypatch):
     assert log == ["waiting", "first done", "second's turn"] and seeds == [3, 5]
 
 
-def test_matching_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeypatch):
-    """Extraction takes the unit's threads; matching, mapping and bundle adjustment one (COLMAP's
-    CPU matcher and multi-threaded Ceres are not repeatable: docs/labeling.md)."""
+def test_mapping_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeypatch):
+    """Extraction takes the unit's threads; mapping and bundle adjustment one (multi-threaded
+    Ceres is not repeatable: docs/labeling.md)."""
     import pycolmap
 
     from ghost_tasks.sfm import colmap
 
     seen = {}
 
-    def fake_match(database, matching_options, pairing_options, verification_options, device):
-        seen["match"] = (matching_options.num_threads, pairing_options.num_threads)
-
     def fake_mapping(database, image_dir, out_dir, options, next_image_callback=None):
         seen["map"] = (options.num_threads, options.mapper.num_threads)
         return {}
 
     names = [f"{index:06d}.png" for index in range(30)]
-    monkeypatch.setattr(pycolmap, "match_sequential", fake_match)
     monkeypatch.setattr(pycolmap, "incremental_mapping", fake_mapping)
     monkeypatch.setattr(pycolmap.Database, "open", lambda path: _FakeDatabase(len(names)))
     monkeypatch.setattr(colmap, "all_names", lambda database: names)
     config = SfmConfig(num_threads=8)
-    colmap.match(tmp_path / "db", config)
     colmap.map_frames(tmp_path / "db", tmp_path, tmp_path, config, relaxed=True, fixed=False)
-    assert seen == {"match": (1, 1), "map": (1, 1)}
+    assert seen == {"map": (1, 1)}
+
+
+def _pair_rows(database: Path) -> dict[str, list[tuple]]:
+    """Every byte of the pair tables, read once COLMAP has closed the database."""
+    with closing(sqlite3.connect(database)) as connection:
+        return {
+            table: connection.execute(f"SELECT * FROM {table} ORDER BY pair_id").fetchall()
+            for table in ("matches", "two_view_geometries")
+        }
+
+
+def test_matching_in_batches_on_one_thread_gives_the_rows_of_one_sequential_run(tmp_path, monkeypatch):
+    """COLMAP's matcher on several threads is not repeatable (one pair of the Udacity clip had 0
+    matches instead of 199 in 1 run of 6), so pairs are matched on one thread, a batch at a time
+    for progress: the same rows as the bare recipe's one sequential run on one thread."""
+    import pycolmap
+
+    from ghost_tasks.sfm import colmap
+
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))[:24]
+    config = SfmConfig(num_threads=2)
+    extracted = tmp_path / "extracted.db"
+    colmap.extract_features(extracted, FORWARD / "image_l", names, config)
+    one_run, batched = tmp_path / "one_run.db", tmp_path / "batched.db"
+    shutil.copyfile(extracted, one_run)
+    shutil.copyfile(extracted, batched)
+
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.sift.max_ratio = config.max_ratio
+    matching.num_threads = 1
+    pairing = pycolmap.SequentialPairingOptions()
+    pairing.overlap, pairing.quadratic_overlap, pairing.num_threads = (
+        config.overlap,
+        config.quadratic_overlap,
+        1,
+    )
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.min_num_inliers = config.min_num_inliers
+    verification.ransac.random_seed = config.random_seed
+    with colmap.random_turn(0):
+        pycolmap.match_sequential(
+            one_run, matching_options=matching, pairing_options=pairing, verification_options=verification
+        )
+
+    calls = []
+    match_image_pairs = pycolmap.match_image_pairs
+
+    def spy(database, matching_options, pairing_options, **kwargs):
+        calls.append(
+            (matching_options.num_threads, Path(pairing_options.match_list_path).read_text().splitlines())
+        )
+        return match_image_pairs(database, matching_options, pairing_options, **kwargs)
+
+    monkeypatch.setattr(pycolmap, "match_image_pairs", spy)
+    monkeypatch.setattr(colmap, "MATCH_BATCH_PAIRS", 40)  # several calls
+    with colmap.random_turn(0):
+        colmap.match(batched, config)
+    assert {threads for threads, _ in calls} == {1} and len(calls) > 1
+    listed = [pair for _, pairs in calls for pair in pairs]
+    assert (
+        len(listed) == len(set(listed)) == sum(min(10, len(names) - 1 - index) for index in range(len(names)))
+    )
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["batched.db", "extracted.db", "one_run.db"]
+    rows = _pair_rows(batched)
+    assert rows == _pair_rows(one_run)
+    verified = [row for row in rows["two_view_geometries"] if row[1] >= 30]
+    assert len(verified) > len(names)  # real matches to compare, not empty tables
+
+
+def test_progress_comes_from_calls_that_returned_never_from_colmap_s_database(tmp_path, monkeypatch):
+    """Python's sqlite3 is a second SQLite library in the process: opening COLMAP's database with
+    it while COLMAP writes truncated the WAL index COLMAP had mapped (a SIGBUS, twice). Progress
+    counts the frames and pairs of the calls that returned instead, and batches change nothing."""
+    import pycolmap
+
+    from ghost_tasks.sfm import colmap
+    from ghost_tasks.sfm import progress as sfm_progress
+
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))[:12]
+    one_call = tmp_path / "one_call.db"
+    colmap.extract_features(one_call, FORWARD / "image_l", names, SfmConfig(num_threads=2))
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("COLMAP's database opened with Python's sqlite3")
+
+    monkeypatch.setattr(sqlite3, "connect", forbidden)
+    monkeypatch.setattr(sfm_progress, "PROGRESS_INTERVAL_S", 0.001)
+    monkeypatch.setattr(colmap, "EXTRACT_BATCH_FRAMES", 5)
+    monkeypatch.setattr(colmap, "MATCH_BATCH_PAIRS", 20)
+    events = []
+    batched = tmp_path / "batched.db"
+    colmap.extract_features(batched, FORWARD / "image_l", names, SfmConfig(num_threads=2), events.append)
+    with colmap.random_turn(0):
+        colmap.match(batched, SfmConfig(num_threads=2), events.append)
+    extracted = {event.done for event in events if event.stage is Stage.EXTRACT}
+    matched = {event.done for event in events if event.stage is Stage.MATCH}
+    assert extracted == {0, 5, 10, 12}
+    assert matched and max(matched) == sum(min(10, len(names) - 1 - index) for index in range(len(names)))
+
+    def keypoints(database: Path) -> list[bytes]:
+        db = pycolmap.Database.open(database)
+        try:
+            images = sorted(db.read_all_images(), key=lambda image: image.image_id)
+            return [db.read_keypoints(image.image_id).tobytes() for image in images]
+        finally:
+            db.close()
+
+    assert keypoints(batched) == keypoints(one_call)
 
 
 class _FakeDatabase:
