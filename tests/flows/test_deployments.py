@@ -210,7 +210,7 @@ def served(tmp_path):
         serve.wait(timeout=60)
 
 
-@pytest.mark.slow  # a server, a deploy and a worker's flow runs (CI runs it: make test-slow)
+@pytest.mark.slow  # a server, a deploy and a worker's flow runs (make test-slow, by hand)
 def test_served_deployments_label_a_clip_and_an_inbox_into_the_store(served, inbox):
     """The dataset deployment on one clip, then the nightly relabel on the inbox: a worker runs
     both from this checkout, and the results are read back from the store."""
