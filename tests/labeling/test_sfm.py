@@ -470,6 +470,11 @@ def test_mapping_and_solvers_run_on_the_one_repeatable_thread(tmp_path, monkeypa
     assert seen == {"map": (1, 1)}
 
 
+def _sequential_pairs(frames: int, overlap: int) -> int:
+    """Pairs the sequential matcher tries: each frame with its `overlap` successors."""
+    return sum(min(overlap, frames - 1 - index) for index in range(frames))
+
+
 def _pair_rows(database: Path) -> dict[str, list[tuple]]:
     """Every byte of the pair tables, read once COLMAP has closed the database."""
     with closing(sqlite3.connect(database)) as connection:
@@ -527,19 +532,17 @@ def test_matching_in_batches_on_one_thread_gives_the_rows_of_one_sequential_run(
         colmap.match(batched, config)
     assert {threads for threads, _ in calls} == {1} and len(calls) > 1
     listed = [pair for _, pairs in calls for pair in pairs]
-    assert (
-        len(listed) == len(set(listed)) == sum(min(10, len(names) - 1 - index) for index in range(len(names)))
-    )
+    assert len(listed) == len(set(listed)) == _sequential_pairs(len(names), config.overlap)
     assert sorted(path.name for path in tmp_path.iterdir()) == ["batched.db", "extracted.db", "one_run.db"]
     rows = _pair_rows(batched)
     assert rows == _pair_rows(one_run)
-    verified = [row for row in rows["two_view_geometries"] if row[1] >= 30]
+    verified = [row for row in rows["two_view_geometries"] if row[1] >= config.min_num_inliers]
     assert len(verified) > len(names)  # real matches to compare, not empty tables
 
 
 def test_progress_comes_from_calls_that_returned_never_from_colmap_s_database(tmp_path, monkeypatch):
     """Python's sqlite3 is a second SQLite library in the process: opening COLMAP's database with
-    it while COLMAP writes truncated the WAL index COLMAP had mapped (a SIGBUS, twice). Progress
+    it while COLMAP writes truncated the WAL index COLMAP had mapped (a SIGBUS, three times). Progress
     counts the frames and pairs of the calls that returned instead, and batches change nothing."""
     import pycolmap
 
@@ -565,7 +568,7 @@ def test_progress_comes_from_calls_that_returned_never_from_colmap_s_database(tm
     extracted = {event.done for event in events if event.stage is Stage.EXTRACT}
     matched = {event.done for event in events if event.stage is Stage.MATCH}
     assert extracted == {0, 5, 10, 12}
-    assert matched and max(matched) == sum(min(10, len(names) - 1 - index) for index in range(len(names)))
+    assert matched and max(matched) == _sequential_pairs(len(names), SfmConfig().overlap)
 
     def keypoints(database: Path) -> list[bytes]:
         db = pycolmap.Database.open(database)
