@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 
 from ghost_tasks.errors import GhostError
@@ -50,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     if not args.debug:
         logging.getLogger("httpx").setLevel(logging.WARNING)  # one line per Prefect API call
+        # FFmpeg's own lines ("moov atom not found") would follow the one-line error for a broken
+        # video; OpenCV reads this when it first opens a video (AV_LOG_QUIET; a user's value stays).
+        os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
     try:
         return int(args.func(args) or 0)
     except GhostError as error:

@@ -104,7 +104,7 @@ def run_label(args: argparse.Namespace) -> int:
                 reason = str(error)
             else:
                 reason = f"internal error: {type(error).__name__}: {error} (rerun with --debug)"
-            print(f"ghost: {source}: {reason}", file=sys.stderr)
+            print(error_line(source, reason), file=sys.stderr)
             if args.debug:
                 raise
             continue
@@ -121,6 +121,16 @@ def run_label(args: argparse.Namespace) -> int:
             print(hint)
     print(f"store: {store_uri}")
     return 1 if failures else 0
+
+
+def error_line(source: str, reason: str) -> str:
+    """`ghost: SOURCE: reason`, naming the source once: input errors start with it themselves."""
+    from storage.sources import absolute_source_uri
+
+    named = reason.split(": ", 1)[0]
+    return (
+        f"ghost: {reason}" if named in (source, absolute_source_uri(source)) else f"ghost: {source}: {reason}"
+    )
 
 
 def size_hint(summary, config) -> str | None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 
 import cv2
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 
 from ghost_cli import main
+from ghost_tasks.frames import IMAGE_SUFFIXES
 from ghost_tasks.geometry import mask_iou
 
 
@@ -67,6 +69,40 @@ def test_one_line_errors_without_traceback(clip, tmp_path, capsys):
     assert "size must be WxH" in capsys.readouterr().err
     assert main(["label", str(clip / "video.mp4"), "--workers", "0", "--store", str(tmp_path / "s")]) == 2
     assert capsys.readouterr().err.strip() == "ghost: error: workers must be an int of at least 1, got 0"
+
+
+def test_each_bad_input_is_one_stderr_line_naming_it_once(tmp_path):
+    """Run as a user would (FFmpeg writes to the process's stderr, not Python's)."""
+    import subprocess
+    import sys
+
+    broken = tmp_path / "broken.mp4"
+    broken.write_bytes(b"junk" * 100)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    inputs = ["missing.mp4", str(broken), str(empty)]
+    run = subprocess.run(
+        [sys.executable, "-m", "ghost_cli", "label", *inputs, "--store", str(tmp_path / "s")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={key: value for key, value in os.environ.items() if key != "OPENCV_FFMPEG_LOGLEVEL"},
+    )
+    assert run.returncode == 1
+    assert run.stderr.splitlines() == [
+        "ghost: missing.mp4: no such file or folder",
+        f"ghost: {broken}: not a readable video",
+        f"ghost: {empty}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})",
+    ]
+
+
+def test_an_error_that_does_not_name_its_input_gets_it_prefixed():
+    from ghost_cli.label import error_line
+
+    assert (
+        error_line("a.mp4", "too few frames for SfM: 3 < 8") == "ghost: a.mp4: too few frames for SfM: 3 < 8"
+    )
+    assert error_line("a.mp4", "a.mp4: not a readable video") == "ghost: a.mp4: not a readable video"
 
 
 def test_labels_match_truth(labeled, clip, tmp_path):
