@@ -115,6 +115,10 @@ HELDOUT_RENDERS = {
     ),
     "ho_720p_default": dict(frames=150, width=1280, height=720),
 }
+# Renders a change was designed on, so not held out: the default render 1200 frames long, four
+# units, whose straight last one self-calibration leaves with no model (docs/labeling.md,
+# "Correct before discarding"; the same clip as `label_scaling.py --synth-frames 1200`).
+DESIGN_RENDERS = {"render_720p_1200": dict(frames=1200, width=1280, height=720)}
 
 
 # -- results files and the arguments every benchmark shares -----------------------------------------

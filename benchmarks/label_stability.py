@@ -9,8 +9,9 @@ scored against the ego lane drawn on them (tests/data/lanes) and against each ot
 
 Which clips were tuned on (docs/labeling.md, "What is tuned and what is held out"): the sweep,
 KITTI-03 0-299, the Udacity clip and both dashcam clips at their own size (`*_native`, labeled with
-`--size native`); never tuned on: KITTI-03 300-800, the interstate clip (enlarged to 1280x720, the
-default) and the held-out renders. Prints a table; writes benchmarks/results/label_stability.json.
+`--size native`) and the 1200-frame render the video-camera retry was built on (`DESIGN_RENDERS`);
+never tuned on: KITTI-03 300-800, the interstate clip (enlarged to 1280x720, the default) and the
+held-out renders. Prints a table; writes benchmarks/results/label_stability.json.
 
     .venv/bin/python benchmarks/label_stability.py                          # everything, 5 runs
     .venv/bin/python benchmarks/label_stability.py --clips udacity,ho_narrow_low_slow --runs 2
@@ -32,6 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
 
 from benchmarks.common import (
+    DESIGN_RENDERS,
     HELDOUT_RENDERS,
     INTERSTATE,
     LANES,
@@ -59,11 +61,12 @@ SWEEP_FRAMES = 180  # the sweep's clip length (benchmarks/label_sweep.py), every
 # instead of enlarged to 1280x720. `sfm.reconstruct`'s small-frame retry was designed on the
 # interstate clip at its own size, so both count as tuned on.
 NATIVE = ("interstate_native", "udacity_native")
-TUNED = {f"sweep_{name}" for name in SWEEP} | {"kitti03_0_299", "udacity", *NATIVE}
+TUNED = {f"sweep_{name}" for name in SWEEP} | {"kitti03_0_299", "udacity", *NATIVE, *DESIGN_RENDERS}
 CLIPS = (
     [f"sweep_{name}" for name in SWEEP]
     + ["kitti03_0_299", "kitti03_300_800", "udacity", "interstate", *NATIVE]
     + list(HELDOUT_RENDERS)
+    + list(DESIGN_RENDERS)
 )
 
 
@@ -74,8 +77,9 @@ def clip_source(name: str, work: Path, frames: int = 0) -> tuple[str, dict]:
         settings = {**MIDDLE, "frames": SWEEP_FRAMES, **SWEEP[name.removeprefix("sweep_")], **length}
         clip = synthetic_clip(work / "clip", cache=work / "clips", **settings)
         return str(clip / "video.mp4"), {"truth": clip_truth(clip)}
-    if name in HELDOUT_RENDERS:
-        clip = synthetic_clip(work / "clip", cache=work / "clips", **(dict(HELDOUT_RENDERS[name]) | length))
+    renders = HELDOUT_RENDERS | DESIGN_RENDERS
+    if name in renders:
+        clip = synthetic_clip(work / "clip", cache=work / "clips", **(dict(renders[name]) | length))
         return str(clip / "video.mp4"), {"truth": clip_truth(clip)}
     if name.startswith("kitti03_"):
         first, last = (int(part) for part in name.removeprefix("kitti03_").split("_"))

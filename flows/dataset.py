@@ -1,8 +1,9 @@
 """The `dataset` flow: label a list of videos (or an inbox) into a store, one task per SfM work unit.
 
 Per video: ingest -> (already labeled at this version? done) -> label-unit per unit,
-fanned out with `.map` -> commit. A video that fails is recorded with its reason and the
-run goes on; `ghost flow dataset --inputs a.mp4 b.mp4 --store ./data/store`.
+fanned out with `.map` -> (units SfM left unregistered? map-units-again) -> commit. A video
+that fails is recorded with its reason and the run goes on; `ghost flow dataset --inputs a.mp4
+b.mp4 --store ./data/store`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from flows.inputs import list_sources
 from flows.report import ALREADY_LABELED, FAILED, LABELED, VideoRun, publish_report, run_counts
 from flows.runners import build_task_runner
 from flows.settings import Execution, LabelSettings
-from flows.tasks import commit_labels, committed_labels, ingest, label_unit
+from flows.tasks import commit_labels, committed_labels, ingest, label_unit, map_units_again
+from ghost_tasks import pipeline
 from ghost_tasks.errors import GhostError
 from storage.names import resolve_store_uri
 
@@ -74,6 +76,11 @@ def label_videos(
             failed(source, reasons[0])
             continue
         outcomes = [outcome for outcome, _ in settled]
+        if pipeline.units_to_map_again(outcomes, config):
+            outcomes, reason = settle(map_units_again.submit(store, ingest_result, config, outcomes))
+            if reason:
+                failed(source, reason)
+                continue
         commits[commit_labels.submit(store, ingest_result, config, outcomes)] = source
     for future in as_completed(list(commits)):
         summary, reason = settle(future)

@@ -104,15 +104,12 @@ def committed_labels(
     return pipeline.existing_summary(store_uri, ingest_result, config)
 
 
-@task(
-    name="label-unit",
-    task_run_name="label {video_id} unit {unit.index}",
-    tags=[COLMAP_TAG],
-    # No result cache: the store decides what is done (a staged shard found and checked there),
-    # so a deleted, moved or second store can never be answered with another store's shard.
-    cache_policy=NO_CACHE,
-    **RETRY_OPTIONS,
-)
+# Tasks that run SfM. No result cache: the store decides what is done (a staged shard found and
+# checked there), so a deleted, moved or second store can never be answered with another store's shard.
+SFM_TASK_OPTIONS = dict(tags=[COLMAP_TAG], cache_policy=NO_CACHE, **RETRY_OPTIONS)
+
+
+@task(name="label-unit", task_run_name="label {video_id} unit {unit.index}", **SFM_TASK_OPTIONS)
 def label_unit(
     store_uri: str,
     video_id: str,
@@ -131,6 +128,24 @@ def label_unit(
     how = "reused the staged shard of an earlier run" if outcome.reused else f"in {outcome.seconds:.0f} s"
     get_run_logger().info("%s unit %d: %s %s", video_id, unit.index, outcome.counts, how)
     return outcome
+
+
+@task(
+    name="map-units-again",
+    task_run_name="map {ingest_result.video_id} units again with its camera",
+    **SFM_TASK_OPTIONS,
+)
+def map_units_again(
+    store_uri: str,
+    ingest_result: pipeline.IngestResult,
+    config: LabelConfig,
+    outcomes: list[pipeline.UnitOutcome],
+) -> list[pipeline.UnitOutcome]:
+    """The units SfM left unregistered, mapped again with the camera of another unit of the video."""
+    progress = ProgressArtifact(f"{ingest_result.video_id} units mapped again", step=1.0)
+    outcomes = pipeline.map_again_with_video_camera(store_uri, ingest_result, config, outcomes, progress)
+    progress(ProgressEvent(Stage.DONE, 1, 1))
+    return outcomes
 
 
 @task(

@@ -129,6 +129,17 @@ class SfmConfig:
     remap_when_implausible: float = 0.05
     remap_seeds: int = 2
     remap_attempts: int = 3
+    # One camera per video (paper §III-B): a unit SfM leaves mostly unregistered (under
+    # `sfm.strategy.RETRY_BELOW` of its frames) while another unit of the video mapped is mapped
+    # again with that unit's camera, kept fixed, and with the initial pair's forward-motion limit at
+    # `video_camera_init_max_forward_motion`: the limit guards self-calibration, whose focal a
+    # straight road leaves unobservable. Measured on the last unit of the 1200-frame 1280x720 render
+    # (frames 890-1199, straight after the turn; no model from either initial pair, 0 of 156
+    # keyframes): the camera fixed at 640 px registered 0 with the limit at 0.999 and all 156 at
+    # 1.0; self-calibrated at 1.0, all 156 at a focal of 330 px (truth 640). docs/labeling.md,
+    # "Correct before discarding".
+    remap_with_video_camera: bool = True
+    video_camera_init_max_forward_motion: float = 1.0
     # COLMAP runs a global bundle adjustment each time the model grows by 10 % (ratio 1.1); on
     # video the local BA already holds the new frames: 1.4 cut mapping time by ~30 % at the same
     # focal (docs/labeling.md, "SfM").

@@ -57,6 +57,17 @@ class UnitOutcome:
     seconds: float
     stage_seconds: dict[str, float] = field(default_factory=dict)
     reused: bool = False  # an intact staged shard of an earlier run was found in the store
+    # The largest model's camera, {"model": COLMAP name, "params": [...]}: a unit of the same video
+    # that SfM left unregistered is mapped again with it (`units_to_map_again`). None: no model.
+    camera: dict | None = None
+    camera_from: int | None = None  # the unit whose camera mapped this one again, fixed
+
+    @property
+    def mostly_unregistered(self) -> bool:
+        """SfM left more than `RETRY_BELOW`'s share of the unit's frames out of every model."""
+        from ghost_tasks.sfm import RETRY_BELOW
+
+        return self.counts.get("unregistered", 0) > (1.0 - RETRY_BELOW) * sum(self.counts.values())
 
     def as_unit_meta(self, unit: WorkUnit) -> dict:
         """What the label shard's footer keeps, so a re-run can rebuild this outcome from the store."""
@@ -70,6 +81,80 @@ class UnitOutcome:
         values = dict(meta["outcome"])
         values["notes"] = tuple(values.get("notes", ()))
         return cls(video_id=video_id, unit_index=unit.index, shard_uri=shard_uri, reused=True, **values)
+
+
+@dataclass(frozen=True)
+class CameraRetry:
+    """Map a unit again with the camera another unit of its video self-calibrated, kept fixed."""
+
+    from_unit: int
+    model: str
+    params: tuple[float, ...]
+    first_ok: int  # ok frames of the unit's first mapping: the retry is staged only with more
+
+
+def units_to_map_again(outcomes: list[UnitOutcome], config: LabelConfig) -> list[tuple[int, CameraRetry]]:
+    """(position in `outcomes`, retry) for each unit SfM left mostly unregistered while another
+    unit of the video mapped: one camera per video (paper §III-B), so the nearest such unit's
+    camera (the earlier of two as near) maps it again (`SfmConfig.remap_with_video_camera`)."""
+    sfm = config.sfm
+    if not sfm.remap_with_video_camera or sfm.intrinsics is not None:
+        return []
+    donors = [
+        outcome for outcome in outcomes if outcome.camera is not None and not outcome.mostly_unregistered
+    ]
+    retries = []
+    for position, outcome in enumerate(outcomes):
+        if not outcome.mostly_unregistered or outcome.camera_from is not None or not donors:
+            continue
+        donor = min(donors, key=lambda other: (abs(other.unit_index - outcome.unit_index), other.unit_index))
+        camera = donor.camera
+        retry = CameraRetry(
+            donor.unit_index, camera["model"], tuple(camera["params"]), outcome.counts.get("ok", 0)
+        )
+        retries.append((position, retry))
+    return retries
+
+
+def map_again_with_video_camera(
+    store_uri: str,
+    ingest: IngestResult,
+    config: LabelConfig,
+    outcomes: list[UnitOutcome],
+    progress: Progress = no_progress,
+) -> list[UnitOutcome]:
+    """`outcomes` with each unit of `units_to_map_again` replaced by its retry where that labels
+    more frames ok (a retry that does not is never staged, so a re-run decides the same)."""
+    outcomes = list(outcomes)
+    for position, retry in units_to_map_again(outcomes, config):
+        first = outcomes[position]
+        unit = ingest.units[first.unit_index]
+        logger.info(
+            "%s unit %d: %d of %d frames unregistered; mapping again with unit %d's camera",
+            ingest.video_id,
+            unit.index,
+            first.counts.get("unregistered", 0),
+            sum(first.counts.values()),
+            retry.from_unit,
+        )
+        again = label_unit(
+            store_uri,
+            ingest.video_id,
+            unit,
+            ingest.num_frames,
+            config,
+            progress,
+            reuse_staged=False,
+            retry=retry,
+        )
+        if again is not None:
+            outcomes[position] = again
+        else:
+            note = (
+                f"mapped again with unit {retry.from_unit}'s camera: no more frames ok than {retry.first_ok}"
+            )
+            outcomes[position] = replace(first, notes=(*first.notes, note))
+    return outcomes
 
 
 def unit_bounds(unit: WorkUnit) -> list[int]:
@@ -163,12 +248,16 @@ def label_unit(
     progress: Progress = no_progress,
     reuse_staged: bool = True,
     units_at_once: int = 1,
-) -> UnitOutcome:
+    retry: CameraRetry | None = None,
+) -> UnitOutcome | None:
     """Label one unit from the store's frames and write its (uncommitted) label shard.
 
     A unit an earlier (failed or killed) run already staged in this store is reused when the
-    store confirms its shard intact; `reuse_staged=False` labels it again regardless.
-    `units_at_once`: units sharing this machine's scratch disk now, each counted as this one."""
+    store confirms its shard intact (the newest: a retry's, when one was staged);
+    `reuse_staged=False` labels it again regardless. `units_at_once`: units sharing this
+    machine's scratch disk now, each counted as this one. With `retry`, SfM maps the unit with
+    that camera, and the shard is written (and the outcome returned) only when the unit gets
+    more frames ok than `retry.first_ok`; otherwise None."""
     from storage import open_store
 
     store = open_store(store_uri)
@@ -180,23 +269,40 @@ def label_unit(
             return outcome
     _check_scratch(store.frame_bytes(video_id, unit.start, unit.stop), unit, units_at_once)
     try:
-        return _label_unit(store, video_id, unit, num_frames, config, progress)
+        return _label_unit(store, video_id, unit, num_frames, config, progress, retry)
     finally:  # one unit's peak memory, however many a process labels (docs/labeling.md, "Speed and scale")
         release_freed_heap()
 
 
 def _label_unit(
-    store, video_id: str, unit: WorkUnit, num_frames: int, config: LabelConfig, progress: Progress
-) -> UnitOutcome:
+    store,
+    video_id: str,
+    unit: WorkUnit,
+    num_frames: int,
+    config: LabelConfig,
+    progress: Progress,
+    retry: CameraRetry | None = None,
+) -> UnitOutcome | None:
     """SfM, heights, masks and the staged shard of one unit; its arrays and models are freed
-    when this returns, before the caller trims the heap."""
+    when this returns, before the caller trims the heap. The shard is under `config`'s label
+    version, a retry's too: the retry is part of labeling at that version."""
+    from ghost_tasks.sfm import with_video_camera
     from storage.schema import LabelRow
 
     started = time.perf_counter()
+    sfm_config = config.sfm if retry is None else with_video_camera(config.sfm, retry.model, retry.params)
     with tempfile.TemporaryDirectory(prefix=f"ghost-{video_id[:24]}-{unit.index}-") as scratch:
         frames_dir = Path(scratch) / "frames"
         paths = [Path(path) for path in store.materialize_frames(video_id, unit.start, unit.stop, frames_dir)]
-        result = labeling.label_unit(paths, unit, num_frames, Path(scratch) / "sfm", config, progress)
+        result = labeling.label_unit(
+            paths, unit, num_frames, Path(scratch) / "sfm", replace(config, sfm=sfm_config), progress
+        )
+        counts = Counter(label.status for label in result.labels)
+        if retry is not None and counts.get("ok", 0) <= retry.first_ok:
+            logger.info(
+                "%s unit %d: the retry got %d ok, not staged", video_id, unit.index, counts.get("ok", 0)
+            )
+            return None
         frame_table = store.frames(video_id)
         timestamps = dict(zip(frame_table["frame_index"].to_pylist(), frame_table["timestamp_s"].to_pylist()))
         rows = [
@@ -216,7 +322,11 @@ def _label_unit(
             model.model_id: {path.name: path.read_bytes() for path in model_dir.iterdir() if path.is_file()}
             for model, model_dir in zip(result.sfm.models, result.sfm.model_dirs)
         }
-        counts = Counter(label.status for label in result.labels)
+        notes = result.sfm.notes
+        if retry is not None:
+            camera_text = f"{retry.model} {', '.join(f'{value:.4g}' for value in retry.params)}"
+            notes = (*notes, f"mapped again with unit {retry.from_unit}'s camera ({camera_text}), fixed")
+        largest = result.sfm.models[0].camera if result.sfm.models else None
         outcome = UnitOutcome(
             video_id=video_id,
             unit_index=unit.index,
@@ -226,9 +336,11 @@ def _label_unit(
                 f"{unit.index}/{key}": value.camera_height for key, value in result.heights.items()
             },
             camera_model=result.sfm.camera_model,
-            notes=result.sfm.notes,
+            notes=notes,
             seconds=time.perf_counter() - started,
             stage_seconds=dict(result.stage_seconds),
+            camera=None if largest is None else {"model": largest.model, "params": list(largest.params)},
+            camera_from=None if retry is None else retry.from_unit,
         )
         shard_uri = store.write_unit_labels(
             video_id, config.label_version, unit.index, rows, model_files, outcome.as_unit_meta(unit)
@@ -330,7 +442,9 @@ def label_units(
     runs outside the GIL), each with its share of `config.sfm.num_threads`.
 
     After a failure no further unit starts; those already running finish and stay staged in
-    the store, so a re-run reuses them. Outcomes come in unit order."""
+    the store, so a re-run reuses them. Then the units SfM left unregistered are mapped again,
+    one at a time on all threads, with the video's camera (`map_again_with_video_camera`).
+    Outcomes come in unit order."""
     lanes = max(1, min(workers, len(ingest.units)))
     threads = unit_threads(config.sfm.num_threads, lanes)
     unit_config = replace(config, sfm=replace(config.sfm, num_threads=threads))
@@ -356,7 +470,8 @@ def label_units(
             raise
 
     if lanes == 1:
-        return [label_one(unit) for unit in ingest.units]  # a failure raises before the next
+        outcomes = [label_one(unit) for unit in ingest.units]  # a failure raises before the next
+        return map_again_with_video_camera(store_uri, ingest, config, outcomes, progress)
     logger.info(
         "%s: %d units, %d at once, %d COLMAP thread(s) each",
         ingest.video_id,
@@ -369,12 +484,13 @@ def label_units(
     try:
         for future in as_completed(futures):
             future.result()  # the first failure, as soon as it happens
-        return [future.result() for future in futures]
+        outcomes = [future.result() for future in futures]
     except BaseException:
         failed.set()  # units not yet started are skipped; running ones cannot be stopped
         raise
     finally:
         pool.shutdown(wait=True)
+    return map_again_with_video_camera(store_uri, ingest, config, outcomes, progress)
 
 
 def label_video(

@@ -5,10 +5,11 @@ camera per video, incremental mapper) plus what real footage needed (docs/labeli
 One module per job:
 - `types`: what other steps read (`SparseModel`, `SfmResult`); steps import only these.
 - `database`: the COLMAP feature database (one context manager opens and closes it).
-- `progress`: reports COLMAP's silent calls by counting the database's rows.
+- `progress`: reports COLMAP's silent calls, counting the batches of frames and pairs that returned.
 - `colmap`: one pycolmap call each: extract, match, map, register in-between frames, refit.
 - `strategy`: which calls to make and when to try again: the camera model (`auto`), the
-  initial pair, thinning, and mapping a bent unit again (`remap_while_bent`).
+  initial pair, thinning, mapping a bent unit again (`remap_while_bent`), and the config that
+  maps a unit again with the video's camera from another unit (`with_video_camera`).
 pycolmap is imported inside functions: imported before prefect it aborts the process at exit.
 """
 
@@ -21,6 +22,8 @@ _EXPORTS = {
     "reconstruct": "ghost_tasks.sfm.strategy",
     "remap_variants": "ghost_tasks.sfm.strategy",
     "remap_while_bent": "ghost_tasks.sfm.strategy",
+    "with_video_camera": "ghost_tasks.sfm.strategy",
+    "RETRY_BELOW": "ghost_tasks.sfm.strategy",
     "SfmFailure": "ghost_tasks.sfm.types",
     "SfmResult": "ghost_tasks.sfm.types",
     "SparseModel": "ghost_tasks.sfm.types",

@@ -10,6 +10,8 @@
 - The mapper reconstructs every `map_every`-th frame; the rest are registered by PnP after.
 - A mapping whose frames' windows are implausible is mapped again from the same features
   (`remap_while_bent`): the caller judges the labels, this module owns the retries.
+- A unit left mostly unregistered is mapped again with the camera another unit of the video
+  self-calibrated (`with_video_camera`; the pipeline picks the unit, `RETRY_BELOW`).
 """
 
 from __future__ import annotations
@@ -421,6 +423,17 @@ def _collect(
 
 
 Mapping = TypeVar("Mapping")
+
+
+def with_video_camera(config: SfmConfig, model_name: str, params) -> SfmConfig:
+    """`config` for mapping a unit again with the video's camera from another of its units, kept
+    fixed; a known camera lets a pure forward initial pair in (`video_camera_init_max_forward_motion`)."""
+    return replace(
+        config,
+        camera_model=model_name,
+        intrinsics=tuple(float(value) for value in params),
+        relaxed_init_max_forward_motion=config.video_camera_init_max_forward_motion,
+    )
 
 
 def remap_variants(config: SfmConfig) -> list[tuple[str, SfmConfig]]:

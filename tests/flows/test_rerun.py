@@ -141,3 +141,43 @@ def test_reuse_staged_false_labels_every_unit_again(clip, failed_commit_store, m
     )["videos"]
     assert video["status"] == "labeled" and labeler.calls == 1
     assert os.path.isdir(failed_commit_store)
+
+
+def test_the_flow_maps_a_unit_left_unregistered_again_with_its_neighbours_camera(clip, tmp_path, monkeypatch):
+    """The flow's path to `map_again_with_video_camera` (its SfM: tests/labeling/test_units.py)."""
+    from ghost_tasks.camera import Camera
+    from ghost_tasks.camera_height import HeightEstimate
+    from ghost_tasks.sfm import SparseModel
+    from tests.flows.conftest import CLIP_SIZE
+
+    width, height = CLIP_SIZE
+    camera = Camera("SIMPLE_RADIAL", width, height, (160.0, width / 2, height / 2, 0.0))
+    calls = []
+
+    def unit_1_needs_unit_0s_camera(frame_paths, unit, num_video_frames, work_dir, config, progress=None):
+        calls.append((unit.index, config.sfm.intrinsics))
+        if unit.index == 1 and config.sfm.intrinsics != camera.params:
+            return CountingLabeler()(frame_paths, unit, num_video_frames, work_dir, config)
+        mask = np.full((height, width), 255, np.uint8)
+        labels = tuple(
+            FrameLabel(index, "ok", "", 0, 1.0, mask) for index in range(unit.own_start, unit.own_stop)
+        )
+        frames = np.arange(unit.start, unit.stop)
+        none = np.zeros(0, np.int64)
+        model = SparseModel(
+            0, camera, frames, np.tile(np.eye(3), (len(frames), 1, 1)), np.zeros((len(frames), 3)),
+            np.zeros((0, 3)), none, none, np.zeros((0, 2)), 0.0,
+        )  # fmt: skip
+        heights = {0: HeightEstimate(1.0, {}, 0, 0.0, 0.0)}
+        return UnitLabels(unit, labels, SfmResult((model,), camera.model, (), ()), heights, frames, {})
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(labeling, "label_unit", unit_1_needs_unit_0s_camera)
+    two_units = LABELING.model_copy(update={"unit_frames": 50})
+    [video] = dataset(store=RELATIVE_STORE, inputs=[str(clip)], labeling=two_units, execution=THREADS)[
+        "videos"
+    ]
+    assert video["status"] == "labeled", video["reason"]
+    assert sorted(calls[:2]) == [(0, None), (1, None)] and calls[2:] == [(1, camera.params)]
+    assert video["summary"]["counts"].get("unregistered", 0) == 0
+    assert any("unit 1: mapped again with unit 0's camera" in note for note in video["summary"]["notes"])

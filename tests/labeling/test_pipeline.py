@@ -99,3 +99,66 @@ def test_a_failed_unit_stops_the_units_not_yet_started(monkeypatch):
     with pytest.raises(RuntimeError, match="SfM died"):
         pipeline.label_units("memory://store", planned_video(), config_with_threads(2), workers=2)
     assert sorted(started) == [0, 1]  # 1 ran to its end; 2 and 3 never started
+
+
+def mapped(unit_index: int, ok: int, unregistered: int, focal: float | None = 300.0, **fields):
+    camera = None if focal is None else {"model": "SIMPLE_RADIAL", "params": [focal, 160.0, 90.0, 0.0]}
+    counts = {"ok": ok, "unregistered": unregistered}
+    return replace(outcome(unit_index), counts=counts, camera=camera, **fields)
+
+
+def test_a_unit_sfm_left_unregistered_gets_the_camera_of_the_nearest_unit_that_mapped():
+    from ghost_tasks.sfm import RETRY_BELOW, with_video_camera
+
+    frames = 60
+    failed = round((1.0 - RETRY_BELOW) * frames) + 1  # just over the share
+    outcomes = [
+        mapped(0, frames, 0, focal=310.0),
+        mapped(1, frames - failed, failed, focal=None),
+        mapped(2, frames, 0, focal=320.0),
+        mapped(3, 0, frames, focal=None),
+    ]
+    retries = pipeline.units_to_map_again(outcomes, LabelConfig())
+    assert [(position, retry.from_unit, retry.params[0], retry.first_ok) for position, retry in retries] == [
+        (1, 0, 310.0, frames - failed),  # units 0 and 2 are as near: the earlier
+        (3, 2, 320.0, 0),
+    ]
+    # At the share itself, a unit keeps its mapping; nobody to learn the camera from: nothing.
+    at_share = round((1.0 - RETRY_BELOW) * frames)
+    assert (
+        pipeline.units_to_map_again([outcomes[0], mapped(1, frames - at_share, at_share)], LabelConfig())
+        == []
+    )
+    assert pipeline.units_to_map_again([mapped(0, 0, frames, focal=None)] * 2, LabelConfig()) == []
+    # A unit already mapped with another's camera is not mapped again, nor with a known camera.
+    assert (
+        pipeline.units_to_map_again([outcomes[0], mapped(1, 0, frames, camera_from=0)], LabelConfig()) == []
+    )
+    config = LabelConfig()
+    known = replace(
+        config, sfm=replace(config.sfm, camera_model="PINHOLE", intrinsics=(300.0, 300.0, 160.0, 90.0))
+    )
+    off = replace(config, sfm=replace(config.sfm, remap_with_video_camera=False))
+    assert pipeline.units_to_map_again(outcomes, known) == pipeline.units_to_map_again(outcomes, off) == []
+    # The retry's SfM: that camera, kept fixed, and a pure forward initial pair allowed.
+    retry_config = with_video_camera(config.sfm, "SIMPLE_RADIAL", [310.0, 160.0, 90.0, 0.0])
+    assert (retry_config.camera_model, retry_config.intrinsics) == (
+        "SIMPLE_RADIAL",
+        (310.0, 160.0, 90.0, 0.0),
+    )
+    assert retry_config.relaxed_init_max_forward_motion == config.sfm.video_camera_init_max_forward_motion
+
+
+def test_a_retry_that_labels_no_more_frames_keeps_the_first_mapping(monkeypatch):
+    calls = []
+
+    def no_better(store_uri, video_id, unit, num_frames, config, progress, reuse_staged, retry):
+        calls.append((unit.index, reuse_staged, retry.from_unit))
+        return None  # what label_unit returns for a retry with no more frames ok: nothing staged
+
+    monkeypatch.setattr(pipeline, "label_unit", no_better)
+    outcomes = [mapped(0, 60, 0), mapped(1, 0, 60, focal=None), mapped(2, 60, 0), mapped(3, 60, 0)]
+    kept = pipeline.map_again_with_video_camera("memory://store", planned_video(), LabelConfig(), outcomes)
+    assert calls == [(1, False, 0)]  # never the staged shard of the first mapping
+    assert [item.shard_uri for item in kept] == [item.shard_uri for item in outcomes]
+    assert kept[1].notes[-1] == "mapped again with unit 0's camera: no more frames ok than 0"

@@ -81,6 +81,68 @@ def test_boundary_frames_keep_their_masks_and_accuracy(units_store):
     assert np.mean(boundary) >= np.mean(interior) - 0.02
 
 
+def test_a_unit_sfm_left_unregistered_is_mapped_again_with_the_camera_of_its_neighbour(tmp_path, monkeypatch):
+    """As SfM leaves a straight stretch with no model (docs/labeling.md, "Correct before
+    discarding"): unit 1's first mapping is replaced by no model, its retry runs for real."""
+    from dataclasses import replace
+
+    from ghost_tasks import labeling, pipeline
+    from ghost_tasks.settings import label_config
+    from ghost_tasks.sfm import SfmResult
+
+    clip = render(tmp_path / "clip", 2 * UNIT_FRAMES, seed=2, turn="left")
+    real_label_unit = labeling.label_unit
+    intrinsics_seen = []
+
+    def no_model_at_first(paths, unit, num_video_frames, work_dir, config, progress=None):
+        intrinsics_seen.append((unit.index, config.sfm.intrinsics))
+        result = real_label_unit(paths, unit, num_video_frames, work_dir, config, progress)
+        if unit.index == 1 and config.sfm.intrinsics is None:
+            unregistered = [
+                replace(
+                    label,
+                    status="unregistered",
+                    reason="no model",
+                    model_id=None,
+                    camera_height=None,
+                    mask=None,
+                )
+                for label in result.labels
+            ]
+            no_model = SfmResult((), result.sfm.camera_model, (), ("no model reached the minimum size",))
+            result = replace(result, labels=tuple(unregistered), sfm=no_model, heights={})
+        return result
+
+    monkeypatch.setattr(labeling, "label_unit", no_model_at_first)
+    store_dir = tmp_path / "store"
+    config = label_config({"size": "native", "unit_frames": UNIT_FRAMES, "threads": 2})
+    ingest = pipeline.ingest_video(str(clip / "video.mp4"), str(store_dir), config.frames)
+    outcomes = pipeline.label_units(str(store_dir), ingest, config)
+    first, again = outcomes
+    assert first.camera is not None and again.camera_from == 0
+    assert sorted(intrinsics_seen[:2]) == [(0, None), (1, None)]  # side by side, then the retry alone
+    assert intrinsics_seen[2:] == [(1, tuple(first.camera["params"]))]
+    assert again.counts["ok"] >= 0.8 * UNIT_FRAMES - config.horizon_frames
+    assert "mapped again with unit 0's camera" in again.notes[-1]
+    summary = pipeline.commit_video_labels(str(store_dir), ingest, config, outcomes)
+    store = open_store(str(store_dir))
+    rows = store.label_rows(summary.video_id, summary.label_version)
+    scores = []
+    for frame, status in zip(rows["frame_index"].to_pylist(), rows["status"].to_pylist()):
+        truth_path = clip / "masks" / f"{frame:06d}.png"
+        if frame >= UNIT_FRAMES and status == "ok" and truth_path.exists():
+            mask = store.read_mask(summary.video_id, summary.label_version, frame)
+            decoded = cv2.imdecode(np.frombuffer(mask, np.uint8), cv2.IMREAD_GRAYSCALE)
+            scores.append(mask_iou(decoded, cv2.imread(str(truth_path), cv2.IMREAD_GRAYSCALE)))
+    assert len(scores) >= 0.8 * (UNIT_FRAMES - config.horizon_frames) and np.mean(scores) > 0.85
+    # A re-run before the commit reuses the retry's staged shard and maps nothing again.
+    intrinsics_seen.clear()
+    assert [item.shard_uri for item in pipeline.label_units(str(store_dir), ingest, config)] == [
+        item.shard_uri for item in outcomes
+    ]
+    assert intrinsics_seen == []
+
+
 def test_a_cut_in_the_middle_gives_two_models_both_labeled(tmp_path):
     first = render(tmp_path / "first", 70, seed=1, turn="left")
     second = render(tmp_path / "second", 70, seed=8, turn="right")
