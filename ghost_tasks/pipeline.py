@@ -471,7 +471,13 @@ def label_units(
 
     if lanes == 1:
         outcomes = [label_one(unit) for unit in ingest.units]  # a failure raises before the next
-        return map_again_with_video_camera(store_uri, ingest, config, outcomes, progress)
+    else:
+        outcomes = _side_by_side(label_one, ingest, lanes, threads, failed)
+    return map_again_with_video_camera(store_uri, ingest, config, outcomes, progress)
+
+
+def _side_by_side(label_one, ingest: IngestResult, lanes: int, threads: int, failed: threading.Event):
+    """`label_one` of every unit, `lanes` at once; the first failure stops the units not yet started."""
     logger.info(
         "%s: %d units, %d at once, %d COLMAP thread(s) each",
         ingest.video_id,
@@ -484,13 +490,12 @@ def label_units(
     try:
         for future in as_completed(futures):
             future.result()  # the first failure, as soon as it happens
-        outcomes = [future.result() for future in futures]
+        return [future.result() for future in futures]
     except BaseException:
         failed.set()  # units not yet started are skipped; running ones cannot be stopped
         raise
     finally:
         pool.shutdown(wait=True)
-    return map_again_with_video_camera(store_uri, ingest, config, outcomes, progress)
 
 
 def label_video(
