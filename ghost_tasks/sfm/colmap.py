@@ -66,11 +66,14 @@ def random_turn(seed: int, on_wait: Callable[[], None] | None = None) -> Iterato
 
 
 def quiet_colmap() -> None:
-    """COLMAP logs to stderr only when ghost's own log is at DEBUG. pycolmap's mapping and
-    bundle-adjustment calls can leave COLMAP's level at INFO, so this is set again after them."""
+    """COLMAP logs to stderr only when ghost's own log is at DEBUG, its errors too: a unit whose
+    first mapping fails ("Failed to create any sparse model") is retried, and ghost's notes and
+    per-frame reasons say what came of it. pycolmap's mapping and bundle-adjustment calls can
+    leave COLMAP's level at INFO, so this is set again after them."""
     import pycolmap
 
-    pycolmap.logging.minloglevel = 0 if logger.isEnabledFor(logging.DEBUG) else 2
+    debug = logger.isEnabledFor(logging.DEBUG)
+    pycolmap.logging.minloglevel = pycolmap.logging.INFO if debug else pycolmap.logging.FATAL
 
 
 def device(config: SfmConfig):

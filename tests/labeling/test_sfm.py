@@ -1,5 +1,6 @@
 """SfM on real footage: the forward-motion KITTI excerpt that COLMAP's default init cannot start."""
 
+import logging
 import shutil
 import sqlite3
 from contextlib import closing
@@ -593,3 +594,23 @@ class _FakeDatabase:
         return self.images
 
     def close(self) -> None: ...
+
+
+@pytest.mark.parametrize("debug", [False, True], ids=["quiet", "debug"])
+def test_colmap_errors_reach_stderr_only_under_debug(tmp_path, capfd, caplog, debug):
+    # A unit's failing first mapping is retried; COLMAP's own ERROR line before ghost's note
+    # reads as a failure of the run. An empty database makes COLMAP's mapper log one.
+    from ghost_tasks.sfm import colmap
+    from ghost_tasks.sfm.database import open_database
+
+    caplog.set_level(logging.DEBUG if debug else logging.INFO, logger=colmap.logger.name)
+    database, images, out = tmp_path / "database.db", tmp_path / "images", tmp_path / "out"
+    images.mkdir()
+    out.mkdir()
+    with open_database(database):
+        pass
+    colmap.quiet_colmap()
+    attempt = colmap.map_frames(database, images, out, SfmConfig(), relaxed=False, fixed=False)
+    assert attempt.registered == 0
+    stderr = capfd.readouterr().err
+    assert ("Failed to create any sparse model" in stderr) is debug, stderr
