@@ -49,7 +49,9 @@ def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first, thinned):
     # Thinned, the mapper reconstructs every 2nd frame (and the last); the rest are registered after.
     mapped = len(names[::2]) + (len(names) - 1) % 2 if thinned else len(names)
     assert finals[Stage.MAP][0] >= 0.9 * mapped and finals[Stage.MAP][1] == mapped
-    assert [event.stage for event in events if event.done == 0][:2] == [Stage.EXTRACT, Stage.MATCH]
+    # A slow first batch repeats its start (the heartbeat): each stage counts once, in order.
+    started = list(dict.fromkeys(event.stage for event in events if event.done == 0))
+    assert started[:2] == [Stage.EXTRACT, Stage.MATCH]
     model = result.models[0]
     assert model.num_frames >= 0.9 * len(names)
     between = [note for note in result.notes if "in-between frames" in note]
