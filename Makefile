@@ -5,6 +5,9 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 STORE ?= ./data/store
 DEMO ?= ./data/demo_clip
+# pytest-xdist processes for `make test` (CI has two cores); a file's tests share one, so its
+# module fixtures (a clip labeled once for many tests) are not built twice
+TEST_WORKERS ?= 2
 export PREFECT_SERVER_ANALYTICS_ENABLED := false
 NO_DEPS := from ghost_tasks.train.model import no_deps_requirements as r; print(*r())
 
@@ -35,7 +38,7 @@ dataset: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -m slow
