@@ -9,12 +9,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 from ghost_cli.arguments import add_label_arguments, add_model_arguments, add_store_argument, model_from
 from ghost_tasks.errors import GhostError
 
 INBOX_HELP = "folder or fsspec glob, e.g. 's3://bucket/inbox/*.mp4'"
+# Seconds a flow waits for Prefect's temporary local server (no PREFECT_API_URL). Prefect's 20 s
+# default failed one `make dataset` in three on a 2-core machine (2026-12-23: a fresh clone's
+# first; after `make clean`, and in a second clone, it started in time).
+SERVER_STARTUP_SECONDS = 180
 
 
 def _config_json(text: str) -> dict:
@@ -60,6 +65,8 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Prefect reads its settings when first imported, so this comes first; a user's value stays.
+    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", str(SERVER_STARTUP_SECONDS))
     from flows.report import FAILED
     from flows.runners import build_task_runner
     from flows.settings import Execution, LabelSettings
