@@ -7,12 +7,14 @@ plus the known hard case (FOV 53 deg, 1.0 m, 6 m/s). Real: KITTI-03 frames 0-299
 51 frames, so only frame 0 has a 5 s future).
 
 Each case is scored with `common.unit_scores` (as label_accuracy's are), plus the focal chosen
-vs the true one and the trajectory error after similarity alignment. Two cheap diagnoses run on every case, by
-re-drawing the same labels with one source of error removed (`labeling.label_frames`):
+vs the true one and the trajectory error after similarity alignment. Four cheap diagnoses run on
+every case, by re-drawing the same labels with one source of error removed (`labeling.label_frames`):
 - true_height: the estimated poses and camera, the height replaced by the true one in the
   model's units (true height / the model's similarity scale to the true trajectory);
 - truth_poses: true poses, camera and height through the labels' drawing and QC: the ceiling
-  that drawing (the current camera's down axis) and QC leave.
+  that drawing (the current camera's down axis) and QC leave;
+- true_rotations, true_centres: one half of each pose made true in the model's frame (the other
+  half, the camera and the height the model's own): whether rotation or position errors cost IoU.
 The `--diagnose` worst cases are labeled again with the true intrinsics fixed (true_K) and
 true_K + true height. Prints a table; writes benchmarks/results/label_sweep.json after every
 case, so a stopped run keeps what it measured.
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import logging
 import sys
 import tempfile
@@ -162,6 +165,39 @@ def with_truth_poses(result: UnitLabels, case: CaseWithTruth, config: LabelConfi
     return UnitLabels(result.unit, labels, sfm, heights, keyframe_of, {})
 
 
+def true_pose_part(model: SparseModel, case: CaseWithTruth, part: str) -> SparseModel:
+    """The model with its rotations (`part` "rotations") or its centres ("centres") replaced by the
+    true ones, carried into the model's frame by the similarity that maps its centres onto the truth's."""
+    centres, true_centres = model_and_true_centers(model, case)
+    scale, rotation, translation = geometry.umeyama_similarity(centres, true_centres)
+    rotations = model.rotations
+    if part == "rotations":  # model -> true world, then the true world -> camera
+        rotations = case.rotations[model.frame_indices] @ rotation
+    elif part == "centres":
+        centres = (true_centres - translation) @ rotation / scale
+    else:
+        raise ValueError(f"unknown pose part {part!r}")
+    translations = -np.einsum("nij,nj->ni", rotations, centres)
+    return dataclasses.replace(model, rotations=rotations, translations=translations)
+
+
+def with_true_pose_part(
+    result: UnitLabels, case: CaseWithTruth, config: LabelConfig, part: str
+) -> UnitLabels:
+    """The labels drawn again from `true_pose_part` models, with the models' own camera and heights."""
+    models = tuple(true_pose_part(model, case, part) for model in result.sfm.models)
+    unit = result.unit
+    labels = label_frames(
+        range(unit.own_start, unit.own_stop),
+        case.frame_count,
+        full_keyframe_of(result, case.frame_count),
+        models,
+        result.heights,
+        config,
+    )
+    return dataclasses.replace(result, labels=labels)
+
+
 def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, UnitLabels]:
     result, seconds = label_folder(case.frames_dir, case.frame_count, config)
     horizon = config.horizon_frames
@@ -173,8 +209,14 @@ def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, UnitLabels]
 def diagnose_cheap(result: UnitLabels, case: CaseWithTruth, config: LabelConfig) -> dict:
     horizon = config.horizon_frames
     out = {}
-    for name, relabel in (("true_height", with_true_height), ("truth_poses", with_truth_poses)):
-        if name == "true_height" and not result.sfm.models:
+    relabels = {
+        "true_height": with_true_height,
+        "truth_poses": with_truth_poses,
+        "true_rotations": functools.partial(with_true_pose_part, part="rotations"),
+        "true_centres": functools.partial(with_true_pose_part, part="centres"),
+    }
+    for name, relabel in relabels.items():
+        if name != "truth_poses" and not result.sfm.models:
             continue
         relabeled = relabel(result, case, config)
         out[name] = unit_scores(
@@ -222,11 +264,19 @@ def describe(row: dict) -> str:
 
 def print_table(results: dict) -> None:
     """Per case: the labels' scores, then the mean IoU of each diagnosis (- where not run)."""
-    diagnoses = ("true_height", "truth_poses", "true_K", "true_K_true_height")
+    diagnoses = (
+        "true_height",
+        "truth_poses",
+        "true_rotations",
+        "true_centres",
+        "true_K",
+        "true_K_true_height",
+    )
     print(
         f"\n{'case':26s} {'mean':>6s} {'p10':>6s} {'height':>7s} {'spread':>7s} {'yield':>8s} "
         f"{'focal est/true':>15s} "
-        f"{'model':14s} {'true_h':>6s} {'truth':>6s} {'true_K':>6s} {'K+h':>6s}  counts"
+        f"{'model':14s} {'true_h':>6s} {'truth':>6s} {'true_R':>6s} {'true_C':>6s} {'true_K':>6s} "
+        f"{'K+h':>6s}  counts"
     )
     for name, row in results["cases"].items():
         diagnosis = row.get("diagnosis", {})

@@ -170,6 +170,33 @@ def render_label_stability(data: dict) -> Lines:
     return legend + table(headers, rows)
 
 
+def render_label_sweep(data: dict) -> Lines:
+    """Per case: the labels' IoU and yield, then the mean IoU of each diagnosis the run made."""
+    cases: dict = data["cases"]
+    diagnoses: list[str] = []
+    for case in cases.values():
+        diagnoses += [name for name in case.get("diagnosis", {}) if name not in diagnoses]
+    rows = [
+        [
+            f"`{name}`",
+            "yes" if case.get("tuning", case.get("kind") == "synthetic") else "no",
+            num(case["mean_iou"]),
+            num(case["p10_iou"]),
+            f"{case['ok_frames']}/{case['frames_with_future']}",
+            *(num(case.get("diagnosis", {}).get(diagnosis, {}).get("mean_iou")) for diagnosis in diagnoses),
+        ]
+        for name, case in cases.items()
+    ]
+    legend = [
+        "Mean IoU against truth masks (rendered or GT poses). Each diagnosis draws the same labels",
+        "again with one source of error removed (its name; benchmarks/label_sweep.py says what each",
+        "replaces); its column is that mean IoU.",
+        "",
+    ]
+    headers = ["case", "tuned on", "mean IoU", "p10 IoU", "ok / with a future", *diagnoses]
+    return legend + table(headers, rows)
+
+
 def render_label_speed(data: dict) -> Lines:
     """Per clip set: each variant's runs (stages, CPU, IoU, label digest), the bare recipe's runs,
     and each variant's ratio of medians to the bare recipe measured in the same process."""
@@ -374,6 +401,7 @@ def render_generic(data) -> Lines:
 RENDERERS: dict[str, Callable[[dict], Lines]] = {
     "label_stability": render_label_stability,
     "label_speed": render_label_speed,
+    "label_sweep": render_label_sweep,
     "learn_real": render_learn_real,
 }
 

@@ -72,7 +72,12 @@ CASES = {
     ),
     "label_sweep": (
         ["--clips", "middle", "--real", "", "--frames", "25", "--diagnose", "0", "--json", "{json}"],
-        {"cases.middle.models.0": positive, "cases.middle.yield": fraction},
+        {
+            "cases.middle.models.0": positive,
+            "cases.middle.yield": fraction,
+            "cases.middle.diagnosis.true_rotations.mean_iou": fraction,
+            "cases.middle.diagnosis.true_centres.mean_iou": fraction,
+        },
     ),
     "label_stability": (
         ["--clips", "sweep_middle", "--runs", "2", "--frames", "25", "--work", "{work}", "--json", "{json}"],

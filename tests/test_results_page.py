@@ -68,3 +68,25 @@ def test_check_fails_on_a_stale_page(tmp_path):
     assert "0.5" in out.read_text()  # --check never writes
     missing = run("--results", results, "--out", tmp_path / "absent.md", "--check")
     assert missing.returncode == 1
+
+
+def test_label_sweep_shows_each_diagnosis_beside_the_labels(tmp_path):
+    results, out = tmp_path / "results", tmp_path / "results.md"
+    results.mkdir()
+    case = {"mean_iou": 0.93, "p10_iou": 0.885, "ok_frames": 250, "frames_with_future": 250}
+    sweep = {
+        "command": "benchmarks/label_sweep.py --clips ''",
+        "cases": {
+            "kitti03_tuning": case
+            | {"kind": "real", "tuning": True, "diagnosis": {"true_rotations": {"mean_iou": 0.797}}},
+            "forward_straight_heldout": case
+            | {"kind": "real", "tuning": False, "diagnosis": {"true_centres": {"mean_iou": 0.5}}},
+        },
+    }
+    (results / "label_sweep_pose_parts.json").write_text(json.dumps(sweep))
+    assert run("--results", results, "--out", out).returncode == 0
+    rows = {line.split(" | ")[0]: line for line in out.read_text().splitlines() if line.startswith("| `")}
+    header = next(line for line in out.read_text().splitlines() if line.startswith("| case"))
+    assert header.endswith("| true_rotations | true_centres |"), header
+    assert rows["| `kitti03_tuning`"].endswith("| yes | 0.930 | 0.885 | 250/250 | 0.797 | - |")
+    assert rows["| `forward_straight_heldout`"].endswith("| no | 0.930 | 0.885 | 250/250 | - | 0.500 |")

@@ -1,0 +1,92 @@
+"""label_sweep's pose diagnoses carry true rotations and centres into a model's own frame."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from benchmarks.common import CaseWithTruth
+from benchmarks.label_sweep import true_pose_part
+from ghost_tasks import geometry
+from ghost_tasks.camera import Camera
+from ghost_tasks.sfm import SparseModel
+
+FRAMES = 12
+
+
+def _truth() -> tuple[np.ndarray, np.ndarray]:
+    """A camera driving forward on a gentle left curve, yawing with it."""
+    rotations = Rotation.from_euler("y", np.linspace(0, 20, FRAMES)[:, None], degrees=True).as_matrix()
+    centres = np.stack([np.sin(np.linspace(0, 0.5, FRAMES)), np.zeros(FRAMES), np.linspace(0, 6, FRAMES)], 1)
+    return rotations, -np.einsum("nij,nj->ni", rotations, centres)
+
+
+def _model_of(rotations: np.ndarray, translations: np.ndarray) -> SparseModel:
+    empty = np.zeros(0, np.int64)
+    return SparseModel(
+        model_id=0,
+        camera=Camera("PINHOLE", 64, 48, (50.0, 50.0, 32.0, 24.0)),
+        frame_indices=np.arange(FRAMES),
+        rotations=rotations,
+        translations=translations,
+        points_xyz=np.zeros((0, 3)),
+        observation_frame=empty,
+        observation_point=empty,
+        observation_xy=np.zeros((0, 2)),
+        mean_reprojection_error=0.0,
+    )
+
+
+def _case_and_model():
+    """The truth, and a model of it in another frame (a similarity) whose rotations and centres both err."""
+    true_rotations, true_translations = _truth()
+    case = CaseWithTruth(Path("."), FRAMES, true_rotations, true_translations, None, 1.5)
+    scale, align = 0.3, Rotation.from_euler("xyz", [10, -40, 5], degrees=True).as_matrix()
+    offset = np.array([2.0, -1.0, 0.5])
+    # model point X maps to the true world as scale * align @ X + offset
+    true_centres = geometry.camera_centers(true_rotations, true_translations)
+    centres = (true_centres - offset) @ align / scale
+    noise = np.random.default_rng(0)
+    centres = centres + noise.normal(scale=0.05, size=centres.shape)
+    rotations = true_rotations @ align
+    rotations = Rotation.from_rotvec(noise.normal(scale=0.02, size=(FRAMES, 3))).as_matrix() @ rotations
+    return case, _model_of(rotations, -np.einsum("nij,nj->ni", rotations, centres)), centres
+
+
+def _angles(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    return Rotation.from_matrix(first @ np.swapaxes(second, 1, 2)).magnitude()
+
+
+def test_true_rotations_keep_the_models_centres_and_take_the_true_turn():
+    case, model, centres = _case_and_model()
+    fixed = true_pose_part(model, case, "rotations")
+    np.testing.assert_allclose(
+        geometry.camera_centers(fixed.rotations, fixed.translations), centres, atol=1e-9
+    )
+    # camera-to-camera rotations are the truth's; each camera stays in the model's frame (within the fit's
+    # error about the nearly straight path)
+    relative = fixed.rotations[1:] @ np.swapaxes(fixed.rotations[:-1], 1, 2)
+    true_relative = case.rotations[1:] @ np.swapaxes(case.rotations[:-1], 1, 2)
+    np.testing.assert_allclose(relative, true_relative, atol=1e-9)
+    assert _angles(fixed.rotations, model.rotations).max() < 0.3  # the fit is 40+ deg from identity
+
+
+def test_true_centres_keep_the_models_rotations_and_take_the_true_path_in_its_units():
+    case, model, centres = _case_and_model()
+    fixed = true_pose_part(model, case, "centres")
+    np.testing.assert_allclose(fixed.rotations, model.rotations)
+    fixed_centres = geometry.camera_centers(fixed.rotations, fixed.translations)
+    true_centres = geometry.camera_centers(case.rotations, case.translations)
+    # the model's own similarity to the truth carries the new centres exactly onto the true ones
+    scale, rotation, translation = geometry.umeyama_similarity(centres, true_centres)
+    np.testing.assert_allclose(scale * fixed_centres @ rotation.T + translation, true_centres, atol=1e-9)
+    assert np.abs(fixed_centres - centres).max() < 0.5  # in the model's frame, not the truth's
+
+
+def test_an_unknown_pose_part_is_refused():
+    case, model, _ = _case_and_model()
+    with pytest.raises(ValueError, match="unknown pose part"):
+        true_pose_part(model, case, "heights")
