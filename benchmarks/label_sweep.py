@@ -128,12 +128,23 @@ def with_true_height(result: UnitLabels, case: CaseWithTruth, config: LabelConfi
         )
         for model in result.sfm.models
     }
+    return redrawn(result, case, config, result.sfm.models, heights)
+
+
+def redrawn(
+    result: UnitLabels,
+    case: CaseWithTruth,
+    config: LabelConfig,
+    models: tuple[SparseModel, ...],
+    heights: dict[int, HeightEstimate],
+) -> UnitLabels:
+    """The unit's labels drawn again from `models` and `heights` (its keyframes kept)."""
     unit = result.unit
     labels = label_frames(
         range(unit.own_start, unit.own_stop),
         case.frame_count,
         full_keyframe_of(result, case.frame_count),
-        result.sfm.models,
+        models,
         heights,
         config,
     )
@@ -186,16 +197,7 @@ def with_true_pose_part(
 ) -> UnitLabels:
     """The labels drawn again from `true_pose_part` models, with the models' own camera and heights."""
     models = tuple(true_pose_part(model, case, part) for model in result.sfm.models)
-    unit = result.unit
-    labels = label_frames(
-        range(unit.own_start, unit.own_stop),
-        case.frame_count,
-        full_keyframe_of(result, case.frame_count),
-        models,
-        result.heights,
-        config,
-    )
-    return dataclasses.replace(result, labels=labels)
+    return redrawn(result, case, config, models, result.heights)
 
 
 def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, UnitLabels]:
@@ -206,16 +208,26 @@ def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, UnitLabels]
     return row, result
 
 
+CHEAP_DIAGNOSES = {  # name: the labels drawn again with that source of error removed
+    "true_height": with_true_height,
+    "truth_poses": with_truth_poses,
+    "true_rotations": functools.partial(with_true_pose_part, part="rotations"),
+    "true_centres": functools.partial(with_true_pose_part, part="centres"),
+}
+TABLE_COLUMNS = {  # every diagnosis (cheap, then `--diagnose`'s): its column in the printed table
+    "true_height": "true_h",
+    "truth_poses": "truth",
+    "true_rotations": "true_R",
+    "true_centres": "true_C",
+    "true_K": "true_K",
+    "true_K_true_height": "K+h",
+}
+
+
 def diagnose_cheap(result: UnitLabels, case: CaseWithTruth, config: LabelConfig) -> dict:
     horizon = config.horizon_frames
     out = {}
-    relabels = {
-        "true_height": with_true_height,
-        "truth_poses": with_truth_poses,
-        "true_rotations": functools.partial(with_true_pose_part, part="rotations"),
-        "true_centres": functools.partial(with_true_pose_part, part="centres"),
-    }
-    for name, relabel in relabels.items():
+    for name, relabel in CHEAP_DIAGNOSES.items():
         if name != "truth_poses" and not result.sfm.models:
             continue
         relabeled = relabel(result, case, config)
@@ -264,24 +276,16 @@ def describe(row: dict) -> str:
 
 def print_table(results: dict) -> None:
     """Per case: the labels' scores, then the mean IoU of each diagnosis (- where not run)."""
-    diagnoses = (
-        "true_height",
-        "truth_poses",
-        "true_rotations",
-        "true_centres",
-        "true_K",
-        "true_K_true_height",
-    )
+    columns = " ".join(f"{column:>6s}" for column in TABLE_COLUMNS.values())
     print(
         f"\n{'case':26s} {'mean':>6s} {'p10':>6s} {'height':>7s} {'spread':>7s} {'yield':>8s} "
-        f"{'focal est/true':>15s} "
-        f"{'model':14s} {'true_h':>6s} {'truth':>6s} {'true_R':>6s} {'true_C':>6s} {'true_K':>6s} "
-        f"{'K+h':>6s}  counts"
+        f"{'focal est/true':>15s} {'model':14s} {columns}  counts"
     )
     for name, row in results["cases"].items():
         diagnosis = row.get("diagnosis", {})
         ious = " ".join(
-            f"{diagnosis[key]['mean_iou']:6.3f}" if key in diagnosis else f"{'-':>6s}" for key in diagnoses
+            f"{diagnosis[key]['mean_iou']:6.3f}" if key in diagnosis else f"{'-':>6s}"
+            for key in TABLE_COLUMNS
         )
         print(
             f"{name:26s} {row['mean_iou']:6.3f} {row['p10_iou']:6.3f} {height_text(row):>7s} "
