@@ -21,6 +21,7 @@ import hashlib
 import json
 import os
 import resource
+import shlex
 import shutil
 import sys
 import tempfile
@@ -125,8 +126,9 @@ DESIGN_RENDERS = {"render_720p_1200": dict(frames=1200, width=1280, height=720)}
 
 
 def command() -> str:
-    """This process's command line as a benchmark records it: `benchmarks/x.py --flag value`."""
-    return " ".join(sys.argv)
+    """This process's command line as a benchmark records it: `benchmarks/x.py --flag value`,
+    quoted as a shell needs it (`--clips ''`), so the results page's commands run as printed."""
+    return shlex.join(sys.argv)
 
 
 def write_json(path: Path, data: dict, indent: int = 2) -> None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import json
 import math
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -127,7 +128,8 @@ def test_benchmark_runs_on_tiny_inputs_and_writes_its_figures(name, tmp_path):
     assert done.returncode == 0, done.stderr[-3000:]
     results = json.loads(results_path.read_text())
     # docs/results.md shows each figure beside the command that made it (benchmarks/results_page.py).
-    assert results["command"] == " ".join([str(BENCHMARKS / f"{name}.py"), *filled]), results["command"]
+    # ... as a shell would run it again (label_scaling's smoke case passes an empty argument)
+    assert results["command"] == shlex.join([str(BENCHMARKS / f"{name}.py"), *filled]), results["command"]
     assert results["date"].endswith("+00:00"), results["date"]
     for path, check in figures.items():
         assert check(at(results, path)), f"{name}: {path} = {at(results, path)!r}"
