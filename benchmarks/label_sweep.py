@@ -16,8 +16,11 @@ every case, by re-drawing the same labels with one source of error removed (`lab
 - true_rotations, true_centres: one half of each pose made true in the model's frame (the other
   half, the camera and the height the model's own): whether rotation or position errors cost IoU.
 The `--diagnose` worst cases are labeled again with the true intrinsics fixed (true_K) and
-true_K + true height. Prints a table; writes benchmarks/results/label_sweep.json after every
-case, so a stopped run keeps what it measured.
+true_K + true height. `--mappings N` maps each case N ways (the first mapping, then the remaps a
+bent unit gets, with more seeds) and keeps one as `remap_while_bent` does, by most ok labels: is
+that the mapping whose masks score best? `--clips` also takes the held-out renders
+(`common.HELDOUT_RENDERS`, at their own settings). Prints a table; writes
+benchmarks/results/label_sweep.json after every case, so a stopped run keeps what it measured.
 
     .venv/bin/python benchmarks/label_sweep.py                     # everything (30 min, 2 cores)
     .venv/bin/python benchmarks/label_sweep.py --clips fov45,hard --real "" --frames 60  # smoke
@@ -39,6 +42,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run as a script: benchmarks.common
 
 from benchmarks.common import (
+    HELDOUT_RENDERS,
     KITTI,
     KITTI_FORWARD,
     KITTI_HEIGHT,
@@ -60,7 +64,8 @@ from ghost_tasks.camera import Camera
 from ghost_tasks.camera_height import HeightEstimate
 from ghost_tasks.config import LabelConfig, SfmConfig
 from ghost_tasks.labeling import UnitLabels, label_frames
-from ghost_tasks.sfm import SfmResult, SparseModel
+from ghost_tasks.sfm import SfmResult, SparseModel, remap_variants, remap_while_bent
+from ghost_tasks.sfm import strategy as sfm_strategy
 
 FORWARD_K = (707.0912, 707.0912, 601.8873, 183.1104)  # calib.txt P0 (KITTI seqs 04-12)
 
@@ -208,6 +213,78 @@ def measure(case: CaseWithTruth, config: LabelConfig) -> tuple[dict, UnitLabels]
     return row, result
 
 
+def comparison_ladder(config: SfmConfig, mappings: int) -> SfmConfig:
+    """`config` with a remap ladder `mappings` long, the first mapping included: the other
+    initial pair, then more seeds (`remap_variants`)."""
+    return dataclasses.replace(config, remap_seeds=max(mappings - 2, 0), remap_attempts=mappings - 1)
+
+
+def compare_mappings(case: CaseWithTruth, config: LabelConfig, mappings: int) -> dict:
+    """Map the case `mappings` ways and keep one by the pipeline's own rule (`remap_while_bent`,
+    told that every mapping is bent, so it tries them all): whether the kept one, the most ok
+    labels, is the one whose masks score best counting unlabeled frames as 0 (the issue's
+    measure), and by how much it falls short where not. Each mapping is a whole `label_unit`
+    under its own settings, so a seed also reseeds matching's RANSAC, where the pipeline's
+    remaps reuse the first mapping's matches: the same ladder on the same frames, not byte for
+    byte the pipeline's remaps."""
+    horizon = config.horizon_frames
+    ladder = comparison_ladder(config.sfm, mappings)
+
+    def mapped(sfm: SfmConfig, name: str) -> dict:
+        result, seconds = label_folder(
+            case.frames_dir,
+            case.frame_count,
+            dataclasses.replace(config, sfm=dataclasses.replace(sfm, remap_attempts=0)),
+        )
+        scores = unit_scores(
+            result, case.rotations, case.translations, case.camera, case.camera_height, horizon
+        )
+        row = {
+            "mapping": name,
+            "ok": scores["ok_frames"],
+            "implausible": sum(label.window_rule != "" for label in result.labels),
+            "mean_iou": scores["mean_iou"],
+            "mean_iou_unlabeled_as_0": scores["mean_iou"] * scores["yield"],
+            "focal_px": camera_and_pose_errors(result, case)["focal_px"],
+            "seconds": seconds,
+        }
+        print(
+            f"  {name:18s} ok {row['ok']:>4d} implausible {row['implausible']:>3d} IoU {row['mean_iou']:.3f}"
+            f" (unlabeled as 0: {row['mean_iou_unlabeled_as_0']:.3f}) {seconds:.0f}s",
+            flush=True,
+        )
+        return row
+
+    names = ["first mapping"] + [name for name, _ in remap_variants(ladder)]
+    rows = [mapped(ladder, names[0])]
+    quiet = logging.getLogger(sfm_strategy.__name__)
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # its remap warnings would report the all-bent stand-in above
+    try:
+        kept, _ = remap_while_bent(
+            rows[0],
+            lambda retry, sfm: rows.append(mapped(sfm, names[retry])) or rows[-1],
+            bent=lambda row: case.frame_count,  # every mapping "bent": all are tried
+            kept_by=lambda row: row["ok"],  # the pipeline's rule (labeling.label_unit)
+            frames=case.frame_count,
+            config=ladder,
+            what="compare mappings",
+        )
+    finally:
+        quiet.setLevel(level)
+    target = "mean_iou_unlabeled_as_0"
+    best = max(rows, key=lambda row: row[target])
+    return {
+        "mappings": rows,
+        "kept": kept["mapping"],
+        "best": best["mapping"],
+        "kept_iou_unlabeled_as_0": kept[target],
+        "best_iou_unlabeled_as_0": best[target],
+        "shortfall": best[target] - kept[target],
+        "iou_range_unlabeled_as_0": [min(row[target] for row in rows), best[target]],
+    }
+
+
 CHEAP_DIAGNOSES = {  # name: the labels drawn again with that source of error removed
     "true_height": with_true_height,
     "truth_poses": with_truth_poses,
@@ -299,7 +376,9 @@ def print_table(results: dict) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", default=",".join(SWEEP), help="synthetic clips (names in SWEEP)")
+    parser.add_argument(
+        "--clips", default=",".join(SWEEP), help="synthetic clips (names in SWEEP or HELDOUT_RENDERS)"
+    )
     parser.add_argument("--real", default=",".join(REAL), help=f"real cases, of {', '.join(REAL)}")
     parser.add_argument("--frames", type=int, default=180, help="frames per synthetic clip (hard: 150)")
     parser.add_argument(
@@ -309,6 +388,12 @@ def main() -> None:
         help="renderings per synthetic clip (seeds 0..N-1; seed k > 0 is `clip@k`)",
     )
     parser.add_argument("--diagnose", type=int, default=3, help="worst cases to re-label with the true K")
+    parser.add_argument(
+        "--mappings",
+        type=int,
+        default=0,
+        help="map each case this many ways and check the one kept by most ok labels (0: off)",
+    )
     add_sfm_argument(parser)
     add_json_argument(parser, __file__)
     args = parser.parse_args()
@@ -325,11 +410,14 @@ def main() -> None:
         seeded = [name if seed == 0 else f"{name}@{seed}" for name in clips for seed in range(args.seeds)]
         real = [name for name in args.real.split(",") if name]
         names = seeded + real
-        unknown = sorted((set(clips) - set(SWEEP)) | (set(real) - set(REAL)))
+        unknown = sorted((set(clips) - set(SWEEP) - set(HELDOUT_RENDERS)) | (set(real) - set(REAL)))
         if unknown:
             parser.error(
-                f"unknown case {', '.join(unknown)}; clips {', '.join(SWEEP)}; real {', '.join(REAL)}"
+                f"unknown case {', '.join(unknown)}; clips {', '.join([*SWEEP, *HELDOUT_RENDERS])}; "
+                f"real {', '.join(REAL)}"
             )
+        if args.mappings == 1 or args.mappings < 0:
+            parser.error("--mappings: 0 (off) or at least 2 to compare")
         for name in names:
             clip, _, seed = name.partition("@")
             if clip in SWEEP:
@@ -340,6 +428,11 @@ def main() -> None:
                 (Path(scratch) / name).mkdir()
                 case = synthetic_case(Path(scratch) / name, width=640, height=360, **settings)
                 kind = {"kind": "synthetic", "settings": settings}
+            elif clip in HELDOUT_RENDERS:  # its own settings (size, length, scene), never tuned on
+                settings = dict(HELDOUT_RENDERS[clip]) | ({"seed": int(seed)} if seed else {})
+                (Path(scratch) / name).mkdir()
+                case = synthetic_case(Path(scratch) / name, **settings)
+                kind = {"kind": "synthetic", "tuning": False, "settings": settings}
             else:
                 case = real_case(name)
                 kind = {"kind": "real", "tuning": name == "kitti03_tuning"}
@@ -350,6 +443,16 @@ def main() -> None:
             results["cases"][name] = row
             print(f"{name:26s} {describe(row)} {row['seconds']:.0f}s", flush=True)
             save()
+            if args.mappings:
+                row["mappings"] = compare_mappings(case, config, args.mappings)
+                compared = row["mappings"]
+                print(
+                    f"{name:26s} kept the {compared['kept']} "
+                    f"({compared['kept_iou_unlabeled_as_0']:.3f}), best the {compared['best']} "
+                    f"({compared['best_iou_unlabeled_as_0']:.3f})",
+                    flush=True,
+                )
+                save()
         worst = sorted(results["cases"], key=lambda name: results["cases"][name]["mean_iou"])[: args.diagnose]
         for name in worst:
             diagnosis = results["cases"][name]["diagnosis"]

@@ -194,6 +194,37 @@ def render_label_sweep(data: dict) -> Lines:
         "",
     ]
     headers = ["case", "tuned on", "mean IoU", "p10 IoU", "ok / with a future", *diagnoses]
+    return legend + table(headers, rows) + render_mapping_comparison(cases)
+
+
+def render_mapping_comparison(cases: dict) -> Lines:
+    """`--mappings`: per case each mapping's ok labels and IoU (unlabeled as 0), the one kept by
+    most ok labels and the best by IoU; nothing when the run compared none."""
+    compared = {name: case["mappings"] for name, case in cases.items() if "mappings" in case}
+    if not compared:
+        return []
+    rows = [
+        [
+            f"`{name}`",
+            "yes" if cases[name].get("tuning", cases[name].get("kind") == "synthetic") else "no",
+            "; ".join(
+                f"{row['mapping']}: {row['ok']} ok, {num(row['mean_iou_unlabeled_as_0'])}"
+                for row in comparison["mappings"]
+            ),
+            f"{comparison['kept']} ({num(comparison['kept_iou_unlabeled_as_0'])})",
+            f"{comparison['best']} ({num(comparison['best_iou_unlabeled_as_0'])})",
+            num(comparison["shortfall"], ".4f"),
+        ]
+        for name, comparison in compared.items()
+    ]
+    legend = [
+        "",
+        "Each case mapped several ways (`--mappings`: the first mapping, then the remaps a bent unit",
+        "gets), each scored by mean IoU counting unlabeled frames with a future as 0; the pipeline keeps",
+        "the mapping with most ok labels. Shortfall: the best mapping's IoU minus the kept one's.",
+        "",
+    ]
+    headers = ["case", "tuned on", "mappings: ok labels, IoU", "kept (most ok)", "best by IoU", "shortfall"]
     return legend + table(headers, rows)
 
 

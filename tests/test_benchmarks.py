@@ -72,9 +72,12 @@ CASES = {
         {"kitti_03.uncalibrated.height_relative_error": lambda error: 0 <= error < 1},
     ),
     "label_sweep": (
-        ["--clips", "middle", "--real", "", "--frames", "25", "--diagnose", "0", "--json", "{json}"],
+        ["--clips", "middle", "--real", "", "--frames", "25", "--diagnose", "0", "--mappings", "2"]
+        + ["--json", "{json}"],
         {
             "cases.middle.models.0": positive,
+            "cases.middle.mappings.kept": lambda kept: kept in ("first mapping", "default initial pair"),
+            "cases.middle.mappings.mappings.1.mapping": lambda name: name == "default initial pair",
             "cases.middle.yield": fraction,
             "cases.middle.diagnosis.true_rotations.mean_iou": fraction,
             "cases.middle.diagnosis.true_centres.mean_iou": fraction,

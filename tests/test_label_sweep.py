@@ -90,3 +90,45 @@ def test_an_unknown_pose_part_is_refused():
     case, model, _ = _case_and_model()
     with pytest.raises(ValueError, match="unknown pose part"):
         true_pose_part(model, case, "heights")
+
+
+def test_comparing_mappings_keeps_the_one_with_most_ok_labels_and_names_the_best_by_iou(monkeypatch):
+    """`--mappings` tries the first mapping and the remap ladder (other initial pair, then seeds),
+    keeps one by the pipeline's rule (most ok labels, the first of equals) and scores each by IoU
+    with unlabeled frames as 0: here the most-ok mapping is not the best one, so the shortfall shows."""
+    from benchmarks import label_sweep
+    from ghost_tasks.config import LabelConfig
+    from ghost_tasks.frames import WorkUnit
+    from ghost_tasks.labeling import UnitLabels
+
+    # (relaxed initial pair first, seed) -> (ok frames of 10 with a future, mean IoU of the ok ones)
+    outcomes = {(True, 0): (6, 0.9), (False, 0): (9, 0.5), (True, 1): (9, 0.6), (True, 2): (8, 0.99)}
+    tried = []
+
+    def label_folder(frames_dir, frame_count, config):
+        assert config.sfm.remap_attempts == 0, "each mapping is compared as it is, not remapped"
+        key = (config.sfm.relaxed_init_first, config.sfm.random_seed)
+        tried.append(key)
+        return UnitLabels(WorkUnit(0, 0, 0, 10, 10), (), None, {}, np.zeros(0), {}), 1.0
+
+    def unit_scores(result, *args):
+        ok, iou = outcomes[tried[-1]]
+        return {"ok_frames": ok, "mean_iou": iou, "yield": ok / 10}
+
+    monkeypatch.setattr(label_sweep, "label_folder", label_folder)
+    monkeypatch.setattr(label_sweep, "unit_scores", unit_scores)
+    monkeypatch.setattr(label_sweep, "camera_and_pose_errors", lambda result, case: {"focal_px": 1.0})
+    case = CaseWithTruth(Path("."), 10, None, None, None, 1.5)
+    compared = label_sweep.compare_mappings(case, LabelConfig(), mappings=4)
+    assert tried == [(True, 0), (False, 0), (True, 1), (True, 2)]
+    assert [row["mapping"] for row in compared["mappings"]] == [
+        "first mapping",
+        "default initial pair",
+        "seed 1",
+        "seed 2",
+    ]
+    assert compared["kept"] == "default initial pair"  # 9 ok, before seed 1's 9
+    assert compared["best"] == "seed 2"  # 8 x 0.99 / 10
+    assert compared["kept_iou_unlabeled_as_0"] == pytest.approx(0.45)
+    assert compared["shortfall"] == pytest.approx(0.792 - 0.45)
+    assert compared["iou_range_unlabeled_as_0"] == pytest.approx([0.45, 0.792])

@@ -90,3 +90,39 @@ def test_label_sweep_shows_each_diagnosis_beside_the_labels(tmp_path):
     assert header.endswith("| true_rotations | true_centres |"), header
     assert rows["| `kitti03_tuning`"].endswith("| yes | 0.930 | 0.885 | 250/250 | 0.797 | - |")
     assert rows["| `forward_straight_heldout`"].endswith("| no | 0.930 | 0.885 | 250/250 | - | 0.500 |")
+
+
+def test_label_sweep_shows_which_mapping_was_kept_and_which_scored_best(tmp_path):
+    results, out = tmp_path / "results", tmp_path / "results.md"
+    results.mkdir()
+    mappings = [
+        {"mapping": "first mapping", "ok": 90, "mean_iou_unlabeled_as_0": 0.88},
+        {"mapping": "seed 1", "ok": 100, "mean_iou_unlabeled_as_0": 0.97},
+        {"mapping": "seed 2", "ok": 99, "mean_iou_unlabeled_as_0": 0.975},
+    ]
+    case = {"mean_iou": 0.93, "p10_iou": 0.9, "ok_frames": 90, "frames_with_future": 100}
+    compared = {
+        "mappings": mappings,
+        "kept": "seed 1",
+        "best": "seed 2",
+        "kept_iou_unlabeled_as_0": 0.97,
+        "best_iou_unlabeled_as_0": 0.975,
+        "shortfall": 0.005,
+    }
+    sweep = {
+        "command": "benchmarks/label_sweep.py --mappings 2",
+        "cases": {
+            "ho_fov71_curve": case | {"kind": "synthetic", "tuning": False, "mappings": compared},
+            "fov45": case | {"kind": "synthetic"},  # compared no mappings: no row below
+        },
+    }
+    (results / "label_sweep_mappings.json").write_text(json.dumps(sweep))
+    assert run("--results", results, "--out", out).returncode == 0
+    lines = out.read_text().splitlines()
+    header = next(line for line in lines if line.startswith("| case") and "kept (most ok)" in line)
+    rows = lines[lines.index(header) + 2 :]
+    assert rows[0] == (
+        "| `ho_fov71_curve` | no | first mapping: 90 ok, 0.880; seed 1: 100 ok, 0.970; seed 2: 99 ok, "
+        "0.975 | seed 1 (0.970) | seed 2 (0.975) | 0.0050 |"
+    )
+    assert not rows[1:] or not rows[1].startswith("| `fov45`")
