@@ -170,6 +170,11 @@ def render_label_stability(data: dict) -> Lines:
     return legend + table(headers, rows)
 
 
+def tuned_on(case: dict) -> str:
+    """A label_sweep case's "tuned on" cell: its own flag, else yes for the sweep's renders."""
+    return "yes" if case.get("tuning", case.get("kind") == "synthetic") else "no"
+
+
 def render_label_sweep(data: dict) -> Lines:
     """Per case: the labels' IoU and yield, then the mean IoU of each diagnosis the run made."""
     cases: dict = data["cases"]
@@ -179,7 +184,7 @@ def render_label_sweep(data: dict) -> Lines:
     rows = [
         [
             f"`{name}`",
-            "yes" if case.get("tuning", case.get("kind") == "synthetic") else "no",
+            tuned_on(case),
             num(case["mean_iou"]),
             num(case["p10_iou"]),
             f"{case['ok_frames']}/{case['frames_with_future']}",
@@ -206,7 +211,7 @@ def render_mapping_comparison(cases: dict) -> Lines:
     rows = [
         [
             f"`{name}`",
-            "yes" if cases[name].get("tuning", cases[name].get("kind") == "synthetic") else "no",
+            tuned_on(cases[name]),
             "; ".join(
                 f"{row['mapping']}: {row['ok']} ok, {num(row['mean_iou_unlabeled_as_0'])}"
                 for row in comparison["mappings"]
