@@ -330,11 +330,13 @@ def synthetic_case(scratch: Path, **settings) -> CaseWithTruth:
 
 
 def label_folder(image_dir: Path, frame_count: int, config: LabelConfig) -> tuple[UnitLabels, float]:
-    """The first `frame_count` PNG frames of a folder labeled as one work unit, and its seconds."""
-    from ghost_tasks.frames import WorkUnit
+    """The first `frame_count` frames (images, by name) of a folder labeled as one work unit, and
+    its seconds."""
+    from ghost_tasks.frames import IMAGE_SUFFIXES, WorkUnit
     from ghost_tasks.labeling import label_unit
 
-    paths = sorted(image_dir.glob("*.png"))[:frame_count]
+    paths = sorted(path for path in image_dir.iterdir() if path.suffix.lower() in IMAGE_SUFFIXES)
+    paths = paths[:frame_count]
     unit = WorkUnit(0, 0, 0, len(paths), len(paths))
     with tempfile.TemporaryDirectory() as work:
         started = time.perf_counter()

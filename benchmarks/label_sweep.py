@@ -3,8 +3,9 @@
 The synthetic clips vary one factor at a time around a middle clip (FOV 90 deg, 1.5 m, 8 m/s,
 pinhole, left turn): field of view, camera height, speed, lens distortion, turns with a stop,
 plus the known hard case (FOV 53 deg, 1.0 m, 6 m/s). Real: KITTI-03 frames 0-299
-(the tuning set: every default was chosen on it) and kitti_forward_straight (never tuned on;
-51 frames, so only frame 0 has a 5 s future).
+(the tuning set: every default was chosen on it), frames 300-800 (never tuned on; one unit of
+501 JPEG frames) and kitti_forward_straight (never tuned on; 51 frames, so only frame 0 has a
+5 s future).
 
 Each case is scored with `common.unit_scores` (as label_accuracy's are), plus the focal chosen
 vs the true one and the trajectory error after similarity alignment. Four cheap diagnoses run on
@@ -16,9 +17,10 @@ every case, by re-drawing the same labels with one source of error removed (`lab
 - true_rotations, true_centres: one half of each pose made true in the model's frame (the other
   half, the camera and the height the model's own): whether rotation or position errors cost IoU.
 The `--diagnose` worst cases are labeled again with the true intrinsics fixed (true_K) and
-true_K + true height. `--mappings N` maps each case N ways (the first mapping, then the remaps a
-bent unit gets, with more seeds) and keeps one as `remap_while_bent` does, by most ok labels: is
-that the mapping whose masks score best? `--clips` also takes the held-out renders
+true_K + true height. `--mappings N` labels each case once more with the remap ladder N
+mappings long (the first mapping, then the remaps a bent unit gets from its features and matches,
+with more seeds), every mapping taken as bent so all are tried, and `label_unit` keeping one by
+most ok labels: is that the mapping whose masks score best? `--clips` also takes the held-out renders
 (`common.HELDOUT_RENDERS`, at their own settings). Prints a table; writes
 benchmarks/results/label_sweep.json after every case, so a stopped run keeps what it measured.
 
@@ -34,7 +36,9 @@ import functools
 import logging
 import sys
 import tempfile
+import time
 from pathlib import Path
+from unittest import mock
 
 import cv2
 import numpy as np
@@ -46,6 +50,7 @@ from benchmarks.common import (
     KITTI,
     KITTI_FORWARD,
     KITTI_HEIGHT,
+    KITTI_REST,
     MIDDLE,
     SWEEP,
     CaseWithTruth,
@@ -59,7 +64,7 @@ from benchmarks.common import (
     unit_scores,
     write_json,
 )
-from ghost_tasks import geometry
+from ghost_tasks import geometry, labeling
 from ghost_tasks.camera import Camera
 from ghost_tasks.camera_height import HeightEstimate
 from ghost_tasks.config import LabelConfig, SfmConfig
@@ -69,13 +74,21 @@ from ghost_tasks.sfm import strategy as sfm_strategy
 
 FORWARD_K = (707.0912, 707.0912, 601.8873, 183.1104)  # calib.txt P0 (KITTI seqs 04-12)
 
-REAL = ("kitti03_tuning", "forward_straight_heldout")
+REAL = ("kitti03_tuning", "kitti03_heldout", "forward_straight_heldout")
 
 
-def real_case(name: str) -> CaseWithTruth:
+def real_case(name: str, scratch: Path) -> CaseWithTruth:
     """The real sequences as image folders with their GT poses, K and KITTI's 1.65 m height."""
     if name == "kitti03_tuning":
         frames_dir, poses, frames, camera = KITTI / "image_0", KITTI / "poses_gt.txt", 300, kitti_camera()
+    elif name == "kitti03_heldout":  # frames 300-800 (JPEG), the poses file of that stretch
+        # linked as frames 0-500: SfM numbers a frame by its name (`sfm.types.frame_index_of`)
+        frames_dir, poses, camera = scratch / name, KITTI_REST / "poses_gt.txt", kitti_camera()
+        frames_dir.mkdir()
+        shared = sorted((KITTI_REST / "image_0").glob("*.jpg"))
+        for index, path in enumerate(shared):
+            (frames_dir / f"{index:06d}{path.suffix}").symlink_to(path)
+        frames = len(shared)
     else:
         frames_dir, poses, frames = KITTI_FORWARD / "image_l", KITTI_FORWARD / "poses.txt", 51
         height, width = cv2.imread(str(min(frames_dir.glob("*.png")))).shape[:2]
@@ -219,59 +232,71 @@ def comparison_ladder(config: SfmConfig, mappings: int) -> SfmConfig:
     return dataclasses.replace(config, remap_seeds=max(mappings - 2, 0), remap_attempts=mappings - 1)
 
 
-def compare_mappings(case: CaseWithTruth, config: LabelConfig, mappings: int) -> dict:
-    """Map the case `mappings` ways and keep one by the pipeline's own rule (`remap_while_bent`,
-    told that every mapping is bent, so it tries them all): whether the kept one, the most ok
+def compare_mappings(case: CaseWithTruth, config: LabelConfig, mappings: int) -> dict | None:
+    """Label the case once with the pipeline's remap ladder `mappings` long, told that every
+    mapping is bent (so it tries them all): whether the one `label_unit` keeps, by most ok
     labels, is the one whose masks score best counting unlabeled frames as 0 (the issue's
-    measure), and by how much it falls short where not. Each mapping is a whole `label_unit`
-    under its own settings, so a seed also reseeds matching's RANSAC, where the pipeline's
-    remaps reuse the first mapping's matches: the same ladder on the same frames, not byte for
-    byte the pipeline's remaps."""
+    measure), and by how much it falls short where not. The remaps are the pipeline's own:
+    mapped again from the first mapping's features and matches (`reconstruct(features=)`)."""
     horizon = config.horizon_frames
     ladder = comparison_ladder(config.sfm, mappings)
+    names = ["first mapping"] + [name for name, _ in remap_variants(ladder)]
+    tried, started = [], time.perf_counter()
+    clock = {"since": started}
 
-    def mapped(sfm: SfmConfig, name: str) -> dict:
-        result, seconds = label_folder(
-            case.frames_dir,
-            case.frame_count,
-            dataclasses.replace(config, sfm=dataclasses.replace(sfm, remap_attempts=0)),
+    def every_mapping_bent(first, map_again, *, bent, frames, **kwargs):
+        def recorded(mapping) -> object:
+            now = time.perf_counter()
+            tried.append((mapping, now - clock["since"]))
+            clock["since"] = now
+            name = names[len(tried) - 1]
+            print(f"  mapped: {name}, {mapping.ok} ok, {now - started:.0f}s so far", flush=True)
+            return mapping
+
+        recorded(first)
+        return remap_while_bent(
+            first,
+            lambda retry, sfm: recorded(map_again(retry, sfm)),
+            bent=lambda mapping: frames,
+            frames=frames,
+            **kwargs,
         )
+
+    quiet = logging.getLogger(sfm_strategy.__name__)
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # its remap warnings would report the all-bent stand-in above
+    try:
+        with mock.patch.object(labeling, "remap_while_bent", every_mapping_bent):
+            ladder_config = dataclasses.replace(config, sfm=ladder)
+            result, _ = label_folder(case.frames_dir, case.frame_count, ladder_config)
+    finally:
+        quiet.setLevel(level)
+    if not tried:  # SfM failed outright: no features to map again from, nothing to compare
+        return None
+    rows = []
+    for name, (mapping, seconds) in zip(names, tried):
+        mapped = dataclasses.replace(result, labels=mapping.labels, sfm=mapping.sfm, heights=mapping.heights)
         scores = unit_scores(
-            result, case.rotations, case.translations, case.camera, case.camera_height, horizon
+            mapped, case.rotations, case.translations, case.camera, case.camera_height, horizon
         )
-        row = {
-            "mapping": name,
-            "ok": scores["ok_frames"],
-            "implausible": sum(label.window_rule != "" for label in result.labels),
-            "mean_iou": scores["mean_iou"],
-            "mean_iou_unlabeled_as_0": scores["mean_iou"] * scores["yield"],
-            "focal_px": camera_and_pose_errors(result, case)["focal_px"],
-            "seconds": seconds,
-        }
+        rows.append(
+            {
+                "mapping": name,
+                "ok": mapping.ok,
+                "implausible": mapping.implausible,
+                "mean_iou": scores["mean_iou"],
+                "mean_iou_unlabeled_as_0": scores["mean_iou"] * scores["yield"],
+                "focal_px": camera_and_pose_errors(mapped, case)["focal_px"],
+                "seconds": seconds,
+            }
+        )
+        row = rows[-1]
         print(
             f"  {name:18s} ok {row['ok']:>4d} implausible {row['implausible']:>3d} IoU {row['mean_iou']:.3f}"
             f" (unlabeled as 0: {row['mean_iou_unlabeled_as_0']:.3f}) {seconds:.0f}s",
             flush=True,
         )
-        return row
-
-    names = ["first mapping"] + [name for name, _ in remap_variants(ladder)]
-    rows = [mapped(ladder, names[0])]
-    quiet = logging.getLogger(sfm_strategy.__name__)
-    level = quiet.level
-    quiet.setLevel(logging.ERROR)  # its remap warnings would report the all-bent stand-in above
-    try:
-        kept, _ = remap_while_bent(
-            rows[0],
-            lambda retry, sfm: rows.append(mapped(sfm, names[retry])) or rows[-1],
-            bent=lambda row: case.frame_count,  # every mapping "bent": all are tried
-            kept_by=lambda row: row["ok"],  # the pipeline's rule (labeling.label_unit)
-            frames=case.frame_count,
-            config=ladder,
-            what="compare mappings",
-        )
-    finally:
-        quiet.setLevel(level)
+    [kept] = [row for row, (mapping, _) in zip(rows, tried) if mapping.labels is result.labels]
     target = "mean_iou_unlabeled_as_0"
     best = max(rows, key=lambda row: row[target])
     return {
@@ -434,7 +459,7 @@ def main() -> None:
                 case = synthetic_case(Path(scratch) / name, **settings)
                 kind = {"kind": "synthetic", "tuning": False, "settings": settings}
             else:
-                case = real_case(name)
+                case = real_case(name, Path(scratch))
                 kind = {"kind": "real", "tuning": name == "kitti03_tuning"}
             cases[name] = case
             row, result = measure(case, config)
@@ -444,8 +469,11 @@ def main() -> None:
             print(f"{name:26s} {describe(row)} {row['seconds']:.0f}s", flush=True)
             save()
             if args.mappings:
-                row["mappings"] = compare_mappings(case, config, args.mappings)
-                compared = row["mappings"]
+                compared = compare_mappings(case, config, args.mappings)
+                if compared is None:
+                    print(f"{name:26s} SfM failed: no mappings to compare", flush=True)
+                    continue
+                row["mappings"] = compared
                 print(
                     f"{name:26s} kept the {compared['kept']} "
                     f"({compared['kept_iou_unlabeled_as_0']:.3f}), best the {compared['best']} "

@@ -225,8 +225,9 @@ def render_mapping_comparison(cases: dict) -> Lines:
     legend = [
         "",
         "Each case mapped several ways (`--mappings`: the first mapping, then the remaps a bent unit",
-        "gets), each scored by mean IoU counting unlabeled frames with a future as 0; the pipeline keeps",
-        "the mapping with most ok labels. Shortfall: the best mapping's IoU minus the kept one's.",
+        "gets, from its features and matches), each scored by mean IoU counting unlabeled frames with a",
+        "future as 0; the pipeline keeps the mapping with most ok labels. Shortfall: the best mapping's",
+        "IoU minus the kept one's.",
         "",
     ]
     headers = ["case", "tuned on", "mappings: ok labels, IoU", "kept (most ok)", "best by IoU", "shortfall"]

@@ -92,43 +92,82 @@ def test_an_unknown_pose_part_is_refused():
         true_pose_part(model, case, "heights")
 
 
-def test_comparing_mappings_keeps_the_one_with_most_ok_labels_and_names_the_best_by_iou(monkeypatch):
-    """`--mappings` tries the first mapping and the remap ladder (other initial pair, then seeds),
-    keeps one by the pipeline's rule (most ok labels, the first of equals) and scores each by IoU
-    with unlabeled frames as 0: here the most-ok mapping is not the best one, so the shortfall shows."""
+def test_comparing_mappings_keeps_the_one_with_most_ok_labels_and_names_the_best_by_iou(
+    monkeypatch, tmp_path
+):
+    """`--mappings` labels the case once through `label_unit`, whose remap ladder (other initial
+    pair, then seeds) is told every mapping is bent, so all are tried even where none is, each
+    from the first mapping's features as the pipeline's remaps; the kept one is the pipeline's
+    (most ok labels, the first of equals), and each is scored by IoU with unlabeled frames as 0:
+    here the most-ok mapping is not the best one, so the shortfall shows."""
     from benchmarks import label_sweep
+    from ghost_tasks import labeling
     from ghost_tasks.config import LabelConfig
-    from ghost_tasks.frames import WorkUnit
-    from ghost_tasks.labeling import UnitLabels
+    from ghost_tasks.labeling import FrameLabel
+    from ghost_tasks.sfm import SfmResult
 
     # (relaxed initial pair first, seed) -> (ok frames of 10 with a future, mean IoU of the ok ones)
     outcomes = {(True, 0): (6, 0.9), (False, 0): (9, 0.5), (True, 1): (9, 0.6), (True, 2): (8, 0.99)}
     tried = []
 
-    def label_folder(frames_dir, frame_count, config):
-        assert config.sfm.remap_attempts == 0, "each mapping is compared as it is, not remapped"
+    def reconstruct(image_dir, names, work_dir, config, notify, unit_index, features=None):
         key = (config.sfm.relaxed_init_first, config.sfm.random_seed)
-        tried.append(key)
-        return UnitLabels(WorkUnit(0, 0, 0, 10, 10), (), None, {}, np.zeros(0), {}), 1.0
+        tried.append((key, features))
+        return SfmResult((key,), "SIMPLE_RADIAL", (), (), database=tmp_path / "first.db", config=config.sfm)
+
+    def label_frames(owned, num_video_frames, keyframe_of, models, heights, config):
+        ok, _ = outcomes[models[0]]  # none implausible: only the stand-in "bent" maps them again
+        return tuple(FrameLabel(index, "ok" if index < ok else "null", "", 0, 1.0, None) for index in owned)
 
     def unit_scores(result, *args):
-        ok, iou = outcomes[tried[-1]]
+        ok, iou = outcomes[result.sfm.models[0]]
+        assert sum(label.status == "ok" for label in result.labels) == ok  # that mapping's own labels
         return {"ok_frames": ok, "mean_iou": iou, "yield": ok / 10}
 
-    monkeypatch.setattr(label_sweep, "label_folder", label_folder)
+    for index in range(10):
+        (tmp_path / f"{index:06d}.png").touch()
+    monkeypatch.setattr(labeling, "select_keyframes", lambda paths, indices, config: np.arange(len(paths)))
+    monkeypatch.setattr(labeling, "_reconstruct", reconstruct)
+    monkeypatch.setattr(labeling, "_estimate_heights", lambda sfm, config: {})
+    monkeypatch.setattr(labeling, "label_frames", label_frames)
     monkeypatch.setattr(label_sweep, "unit_scores", unit_scores)
     monkeypatch.setattr(label_sweep, "camera_and_pose_errors", lambda result, case: {"focal_px": 1.0})
-    case = CaseWithTruth(Path("."), 10, None, None, None, 1.5)
+    case = CaseWithTruth(tmp_path, 10, None, None, None, 1.5)
     compared = label_sweep.compare_mappings(case, LabelConfig(), mappings=4)
-    assert tried == [(True, 0), (False, 0), (True, 1), (True, 2)]
+    first_features = tmp_path / "first.db"
+    assert tried == [
+        ((True, 0), None),
+        ((False, 0), first_features),
+        ((True, 1), first_features),
+        ((True, 2), first_features),
+    ]
     assert [row["mapping"] for row in compared["mappings"]] == [
         "first mapping",
         "default initial pair",
         "seed 1",
         "seed 2",
     ]
+    assert [row["ok"] for row in compared["mappings"]] == [6, 9, 9, 8]
     assert compared["kept"] == "default initial pair"  # 9 ok, before seed 1's 9
     assert compared["best"] == "seed 2"  # 8 x 0.99 / 10
     assert compared["kept_iou_unlabeled_as_0"] == pytest.approx(0.45)
     assert compared["shortfall"] == pytest.approx(0.792 - 0.45)
     assert compared["iou_range_unlabeled_as_0"] == pytest.approx([0.45, 0.792])
+
+
+def test_the_held_out_kitti_stretch_is_a_case_of_its_own_jpeg_frames_and_poses(monkeypatch, tmp_path):
+    """KITTI-03 300-800 (never tuned on) is shared as JPEG frames: one unit of all 501, linked as
+    frames 0-500, since SfM numbers a frame by its name."""
+    from benchmarks.common import label_folder
+    from benchmarks.label_sweep import real_case
+    from ghost_tasks import labeling
+    from ghost_tasks.config import LabelConfig
+
+    case = real_case("kitti03_heldout", tmp_path)
+    assert case.frame_count == len(case.rotations) == len(case.translations) == 501
+    given = []
+    monkeypatch.setattr(labeling, "label_unit", lambda paths, unit, frames, work, config: given.append(paths))
+    label_folder(case.frames_dir, case.frame_count, LabelConfig())
+    [paths] = given
+    assert len(paths) == 501 and [path.name for path in (paths[0], paths[-1])] == ["000000.jpg", "000500.jpg"]
+    assert [path.resolve().name for path in (paths[0], paths[-1])] == ["000300.jpg", "000800.jpg"]
