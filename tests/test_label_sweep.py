@@ -158,11 +158,13 @@ def test_comparing_mappings_keeps_the_one_with_most_ok_labels_and_names_the_best
 def test_the_held_out_kitti_stretch_is_a_case_of_its_own_jpeg_frames_and_poses(monkeypatch, tmp_path):
     """KITTI-03 300-800 (never tuned on) is shared as JPEG frames: one unit of all 501, linked as
     frames 0-500, since SfM numbers a frame by its name."""
-    from benchmarks.common import label_folder
+    from benchmarks.common import KITTI_REST, label_folder
     from benchmarks.label_sweep import real_case
     from ghost_tasks import labeling
     from ghost_tasks.config import LabelConfig
 
+    # CI lays ../shared beside the clone; missing frames are a broken set-up, not a skip.
+    assert KITTI_REST.is_dir(), f"KITTI-03 frames 300-800 missing: {KITTI_REST}"
     case = real_case("kitti03_heldout", tmp_path)
     assert case.frame_count == len(case.rotations) == len(case.translations) == 501
     given = []
