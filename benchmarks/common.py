@@ -270,11 +270,12 @@ def kitti_all_poses() -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([first[0], rest[0]]), np.concatenate([first[1], rest[1]])
 
 
-def kitti_folder(out: Path, frames: int, first: int = 0) -> Path:
-    """KITTI-03 frames first .. first + frames - 1, linked (the data stays in ../shared)."""
+def kitti_folder(out: Path, frames: int, first: int = 0, from_zero: bool = False) -> Path:
+    """KITTI-03 frames first .. first + frames - 1, linked (the data stays in ../shared) under their
+    own names, or `from_zero` as 000000... for `label_folder` (SfM numbers a frame by its name)."""
     out.mkdir(parents=True, exist_ok=True)
-    for path in kitti_images()[first : first + frames]:
-        (out / path.name).symlink_to(path)
+    for index, path in enumerate(kitti_images()[first : first + frames]):
+        (out / (f"{index:06d}{path.suffix}" if from_zero else path.name)).symlink_to(path)
     return out
 
 

@@ -57,6 +57,7 @@ from benchmarks.common import (
     add_json_argument,
     add_sfm_argument,
     kitti_camera,
+    kitti_folder,
     kitti_poses,
     label_folder,
     sfm_overrides,
@@ -82,13 +83,8 @@ def real_case(name: str, scratch: Path) -> CaseWithTruth:
     if name == "kitti03_tuning":
         frames_dir, poses, frames, camera = KITTI / "image_0", KITTI / "poses_gt.txt", 300, kitti_camera()
     elif name == "kitti03_heldout":  # frames 300-800 (JPEG), the poses file of that stretch
-        # linked as frames 0-500: SfM numbers a frame by its name (`sfm.types.frame_index_of`)
-        frames_dir, poses, camera = scratch / name, KITTI_REST / "poses_gt.txt", kitti_camera()
-        frames_dir.mkdir()
-        shared = sorted((KITTI_REST / "image_0").glob("*.jpg"))
-        for index, path in enumerate(shared):
-            (frames_dir / f"{index:06d}{path.suffix}").symlink_to(path)
-        frames = len(shared)
+        frames_dir, poses, frames, camera = scratch / name, KITTI_REST / "poses_gt.txt", 501, kitti_camera()
+        kitti_folder(frames_dir, frames, first=300, from_zero=True)
     else:
         frames_dir, poses, frames = KITTI_FORWARD / "image_l", KITTI_FORWARD / "poses.txt", 51
         height, width = cv2.imread(str(min(frames_dir.glob("*.png")))).shape[:2]
@@ -245,7 +241,7 @@ def compare_mappings(case: CaseWithTruth, config: LabelConfig, mappings: int) ->
     clock = {"since": started}
 
     def every_mapping_bent(first, map_again, *, bent, frames, **kwargs):
-        def recorded(mapping) -> object:
+        def recorded(mapping):
             now = time.perf_counter()
             tried.append((mapping, now - clock["since"]))
             clock["since"] = now
