@@ -284,6 +284,7 @@ def compare_mappings(case: CaseWithTruth, config: LabelConfig, mappings: int) ->
                 "mean_iou_unlabeled_as_0": scores["mean_iou"] * scores["yield"],
                 "focal_px": camera_and_pose_errors(mapped, case)["focal_px"],
                 "seconds": seconds,
+                "sfm_notes": list(mapping.sfm.notes),  # which initial pair, model, fallback it took
             }
         )
         row = rows[-1]

@@ -113,7 +113,9 @@ def test_comparing_mappings_keeps_the_one_with_most_ok_labels_and_names_the_best
     def reconstruct(image_dir, names, work_dir, config, notify, unit_index, features=None):
         key = (config.sfm.relaxed_init_first, config.sfm.random_seed)
         tried.append((key, features))
-        return SfmResult((key,), "SIMPLE_RADIAL", (), (), database=tmp_path / "first.db", config=config.sfm)
+        note = f"relaxed first {key[0]}, seed {key[1]}"
+        database = tmp_path / "first.db"
+        return SfmResult((key,), "SIMPLE_RADIAL", (), (note,), database=database, config=config.sfm)
 
     def label_frames(owned, num_video_frames, keyframe_of, models, heights, config):
         ok, _ = outcomes[models[0]]  # none implausible: only the stand-in "bent" maps them again
@@ -148,6 +150,9 @@ def test_comparing_mappings_keeps_the_one_with_most_ok_labels_and_names_the_best
         "seed 2",
     ]
     assert [row["ok"] for row in compared["mappings"]] == [6, 9, 9, 8]
+    assert [row["sfm_notes"] for row in compared["mappings"]] == [  # each mapping's own SfM notes
+        [f"relaxed first {relaxed}, seed {seed}"] for relaxed, seed in outcomes
+    ]
     assert compared["kept"] == "default initial pair"  # 9 ok, before seed 1's 9
     assert compared["best"] == "seed 2"  # 8 x 0.99 / 10
     assert compared["kept_iou_unlabeled_as_0"] == pytest.approx(0.45)
