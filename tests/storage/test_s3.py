@@ -110,8 +110,10 @@ def test_two_processes_racing_one_commit_exactly_one_wins(s3_endpoint):
     reader = storage.open_store(uri, options)
     video = SyntheticVideo("barrier", shards=2)
     winner = reader.label_summary(video.video_id, VERSION)["writer"]
-    loser = 3 - winner
-    assert reports[winner] == [] and len(reports[loser]) == 2  # the loser logged both lost creates
+    won = {"frames": reader.frames_manifest(video.video_id)["meta"]["writer"], "labels": winner}
+    for writer in (1, 2):  # each manifest its own race: frames and labels may go to different writers
+        lost = sorted(message.split("/")[1] for message in reports[writer])  # "manifests/<kind>/..."
+        assert lost == sorted(kind for kind, by in won.items() if by != writer)  # logged each lost create
     rows = reader.label_rows(video.video_id, VERSION)
     assert rows["frame_index"].to_pylist() == list(range(video.num_frames))
     assert {json.loads(extra)["writer"] for extra in rows["extra"].to_pylist()} == {
