@@ -198,7 +198,9 @@ def _auto_incremental(
         colmap.mapped_names(database, replace(config, map_every=attempt.map_every))
     )  # it was given
     results = [(first, attempt, work_dir / "sparse")]
-    remap = attempt.registered < config.auto_remap_below * num_images
+    remap = attempt.registered < config.auto_remap_below * num_images and (
+        config.retry_failed_mapping or not _too_few(attempt, num_images)
+    )
     best = _largest(attempt.reconstructions)
     focal = float(best.cameras[next(iter(best.cameras))].mean_focal_length()) if best is not None else None
     for model_name in others:
@@ -274,7 +276,7 @@ def _match_and_map(
         colmap.match(database, config, progress)
     attempt = _map_from_either_init(database, image_dir, out_dir, config, fixed, progress)
     num_mapped = len(colmap.mapped_names(database, config))
-    if attempt.map_every == 1 or attempt.registered >= RETRY_BELOW * num_mapped:
+    if attempt.map_every == 1 or not _try_another_way(attempt, num_mapped, config):
         return attempt
     every_dir = out_dir.with_name(out_dir.name + "_every")
     every = _map_from_either_init(
@@ -303,7 +305,7 @@ def _map_from_either_init(
     attempt = colmap.map_frames(
         database, image_dir, out_dir, config, relaxed=relaxed_first, fixed=fixed, progress=progress
     )
-    if config.mapper == "incremental" and attempt.registered < RETRY_BELOW * num_images:
+    if config.mapper == "incremental" and _try_another_way(attempt, num_images, config):
         retry_dir = out_dir.with_name(out_dir.name + "_retry")
         if retry_dir.exists():
             shutil.rmtree(retry_dir)
@@ -318,6 +320,16 @@ def _map_from_either_init(
         )
         return _keep_more_registered(attempt, out_dir, retry, retry_dir, note)
     return attempt
+
+
+def _too_few(attempt: Attempt, num_images: int) -> bool:
+    return attempt.registered < RETRY_BELOW * num_images
+
+
+def _try_another_way(attempt: Attempt, num_images: int, config: SfmConfig) -> bool:
+    """Whether a mapping that registered too few of its `num_images` frames is tried another way;
+    not where `SfmConfig.retry_failed_mapping` is off (the remap from the other initial pair)."""
+    return config.retry_failed_mapping and _too_few(attempt, num_images)
 
 
 def _keep_more_registered(
@@ -437,14 +449,23 @@ def with_video_camera(config: SfmConfig, model_name: str, params) -> SfmConfig:
 
 
 def remap_variants(config: SfmConfig) -> list[tuple[str, SfmConfig]]:
-    """Mappings to try on a bent unit, in order: the other initial pair, then other seeds."""
+    """Mappings to try on a bent unit, in order: the other initial pair, then other seeds.
+
+    The other initial pair is tried alone: where it fails, its fallbacks start from the first
+    mapping's pair and map the first mapping again (`SfmConfig.retry_failed_mapping`)."""
     other = "default" if config.relaxed_init_first else "relaxed"
-    variants = [(f"{other} initial pair", replace(config, relaxed_init_first=not config.relaxed_init_first))]
+    other_pair = replace(config, relaxed_init_first=not config.relaxed_init_first, retry_failed_mapping=False)
+    variants = [(f"{other} initial pair", other_pair)]
     variants += [
         (f"seed {config.random_seed + offset}", replace(config, random_seed=config.random_seed + offset))
         for offset in range(1, config.remap_seeds + 1)
     ]
     return variants[: config.remap_attempts]
+
+
+def _most_kept(mappings: list[Mapping], kept_by: Callable[[Mapping], int]) -> int:
+    """Index of the mapping with the highest `kept_by`, the first of equals."""
+    return max(range(len(mappings)), key=lambda index: kept_by(mappings[index]))
 
 
 def remap_while_bent(
@@ -462,19 +483,20 @@ def remap_while_bent(
     initial pair or seed is usually not bent (docs/labeling.md, "Correct before discarding").
     Each retry reuses the features and matches, so it costs one mapping. `map_again(n, config)`
     maps the n-th retry; the mapping with the highest `kept_by` is kept (the first of equals),
-    with a note of what was tried, or (`first`, None) when nothing was."""
+    with a note of what was tried, or (`first`, None) when nothing was. Mapping again stops once
+    the mapping it would keep is not bent: a retry that fails (nothing registered, so nothing bent)
+    or labels no more than the first fixes nothing."""
     variants = remap_variants(config)
     if bent(first) < config.remap_when_implausible * max(frames, 1) or not variants:
         return first, None
     tried = [first]
     for index, (name, variant) in enumerate(variants):
-        logger.warning(
-            "%s: %d of %d frames implausible; mapping again (%s)", what, bent(tried[-1]), frames, name
-        )
+        best = tried[_most_kept(tried, kept_by)]
+        logger.warning("%s: %d of %d frames implausible; mapping again (%s)", what, bent(best), frames, name)
         tried.append(map_again(index + 1, variant))
-        if bent(tried[-1]) == 0:
+        if bent(tried[_most_kept(tried, kept_by)]) == 0:
             break
-    kept = max(range(len(tried)), key=lambda index: kept_by(tried[index]))
+    kept = _most_kept(tried, kept_by)
     names = ["first mapping"] + [name for name, _ in variants]
     summary = "; ".join(
         f"{names[index]}: {kept_by(mapping)} ok, {bent(mapping)} implausible"

@@ -34,14 +34,17 @@ def frame_paths(tmp_path):
 
 
 class StandInSfm:
-    """Replaces `reconstruct`: hands out the given models in turn and records each call."""
+    """Replaces `reconstruct`: hands out the given models in turn (None: a mapping that registered
+    nothing) and records each call."""
 
     def __init__(self, *models):
         self.models, self.calls = list(models), []
 
     def __call__(self, image_dir, names, work_dir, config, progress=None, features=None):
         self.calls.append((config, work_dir, features))
-        return SfmResult((self.models.pop(0),), "PINHOLE", (), ("mapped",), work_dir / "features.db")
+        model = self.models.pop(0)
+        models = () if model is None else (model,)
+        return SfmResult(models, "PINHOLE", (), ("mapped",), work_dir / "features.db")
 
 
 def label(frame_paths, tmp_path, config=LabelConfig()):
@@ -58,6 +61,8 @@ def test_a_bent_mapping_is_mapped_again_from_its_own_features(
     (first, first_dir, first_features), (second, second_dir, second_features) = sfm.calls
     assert first_features is None and second_features == first_dir / "features.db"  # no new extraction
     assert first.relaxed_init_first and not second.relaxed_init_first
+    # Alone: where it fails, its fallback (the relaxed pair) would map the first mapping again.
+    assert first.retry_failed_mapping and not second.retry_failed_mapping
     assert second_dir != first_dir  # the second mapping does not overwrite the first's models
     assert {label.status for label in result.labels[:9]} == {"ok"}
     assert result.sfm.notes[-1] == (
@@ -92,10 +97,27 @@ def test_the_mapping_with_most_ok_labels_is_kept(frame_paths, tmp_path, straight
     monkeypatch.setattr(labeling, "reconstruct", sfm)
     result = label(frame_paths, tmp_path)
     assert [call[0].random_seed for call in sfm.calls] == [0, 0, 1, 2]  # the other pair, then two seeds
+    assert [call[0].retry_failed_mapping for call in sfm.calls] == [True, False, True, True]
     assert len(sfm.calls) == 1 + LabelConfig().sfm.remap_attempts
     assert result.sfm.notes[-1].endswith("kept the first mapping")  # all as bad: the first stays
     assert {label.status for label in result.labels[:9]} == {"null"}
     assert result.labels[0].reason.startswith("implausible path: it leaves 40 deg off the camera's axis")
+
+
+def test_a_remap_that_registers_nothing_does_not_end_the_remaps(
+    frame_paths, tmp_path, straight_drive, monkeypatch
+):
+    """The other initial pair registering nothing (KITTI-03 0-299's forward motion: 0 of 151
+    keyframes) leaves no frame bent and none ok: it fixes nothing, so the seeds are tried."""
+    sfm = StandInSfm(straight_drive(frames=FRAMES, yaw_deg=40.0), None, straight_drive(frames=FRAMES))
+    monkeypatch.setattr(labeling, "reconstruct", sfm)
+    result = label(frame_paths, tmp_path)
+    assert [call[0].random_seed for call in sfm.calls] == [0, 0, 1]
+    assert result.sfm.notes[-1] == (
+        "mapped again (first mapping: 0 ok, 35 implausible; default initial pair: 0 ok, 0 implausible; "
+        "seed 1: 35 ok, 0 implausible): kept the seed 1"
+    )
+    assert {label.status for label in result.labels[:9]} == {"ok"}
 
 
 def test_a_plausible_mapping_is_mapped_once(frame_paths, tmp_path, straight_drive, monkeypatch):

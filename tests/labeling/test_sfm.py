@@ -17,7 +17,7 @@ from ghost_tasks.camera_height import estimate_camera_height
 from ghost_tasks.config import HeightConfig, SfmConfig
 from ghost_tasks.errors import GhostError
 from ghost_tasks.progress import ProgressEvent, Stage
-from ghost_tasks.sfm import SfmFailure, reconstruct
+from ghost_tasks.sfm import SfmFailure, colmap, reconstruct, remap_variants
 
 FORWARD = KITTI_FORWARD  # under $GHOST_SHARED_DATA, else ../shared/data beside the checkout
 
@@ -74,6 +74,31 @@ def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first, thinned):
     trajectory_error = np.sqrt(np.mean(np.sum((aligned - truth) ** 2, axis=1)))
     assert trajectory_error < 0.01 * path_length
     assert (tmp_path / "sparse").exists() and result.model_dirs[0].joinpath("images.bin").exists()
+
+
+def test_the_remap_from_the_other_initial_pair_maps_with_that_pair_alone(tmp_path, monkeypatch):
+    """On forward motion COLMAP's default initial pair registers almost nothing (KITTI-03 0-299:
+    0 of 151 keyframes); the remap from it then stops there, for each fallback (the relaxed pair,
+    every frame, the fisheye model from scratch) would map the first mapping again."""
+    names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
+    config = SfmConfig(num_threads=2, map_every_from=0)  # `auto` and thinned: every fallback applies
+    first = reconstruct(FORWARD / "image_l", names, tmp_path / "first", config)
+    assert first.models, first.notes
+    name, other_pair = remap_variants(config)[0]
+    assert name == "default initial pair"
+    mappings = []
+    map_frames = colmap.map_frames
+
+    def spy(*args, relaxed, **kwargs):
+        attempt = map_frames(*args, relaxed=relaxed, **kwargs)
+        mappings.append((relaxed, attempt.map_every, attempt.registered))
+        return attempt
+
+    monkeypatch.setattr(colmap, "map_frames", spy)
+    remap = reconstruct(FORWARD / "image_l", names, tmp_path / "remap", other_pair, features=first.database)
+    [(relaxed, map_every, registered)] = mappings  # one mapping: no fallback ran
+    assert not relaxed and map_every == 2 and registered < 0.5 * len(names[::2])
+    assert not remap.models
 
 
 def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, monkeypatch):
