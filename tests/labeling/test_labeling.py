@@ -120,6 +120,26 @@ def test_a_remap_that_registers_nothing_does_not_end_the_remaps(
     assert {label.status for label in result.labels[:9]} == {"ok"}
 
 
+def test_a_clean_remap_that_labels_fewer_frames_does_not_end_the_remaps(
+    frame_paths, tmp_path, straight_drive, monkeypatch
+):
+    """A remap with no frame bent but fewer ok than the bent first would not be kept, so it fixes
+    nothing: mapping again goes on until the mapping it would keep is not bent."""
+    clean = straight_drive(frames=FRAMES)
+    turned = straight_drive(frames=FRAMES, yaw_deg=40.0)
+    rotations, translations = clean.rotations.copy(), clean.translations.copy()
+    rotations[:5], translations[:5] = turned.rotations[:5], turned.translations[:5]
+    partly_bent = replace(clean, rotations=rotations, translations=translations)
+    sfm = StandInSfm(partly_bent, straight_drive(frames=30), clean)
+    monkeypatch.setattr(labeling, "reconstruct", sfm)
+    result = label(frame_paths, tmp_path)
+    assert [call[0].random_seed for call in sfm.calls] == [0, 0, 1]
+    assert result.sfm.notes[-1] == (
+        "mapped again (first mapping: 30 ok, 5 implausible; default initial pair: 5 ok, 0 implausible; "
+        "seed 1: 35 ok, 0 implausible): kept the seed 1"
+    )
+
+
 def test_a_plausible_mapping_is_mapped_once(frame_paths, tmp_path, straight_drive, monkeypatch):
     sfm = StandInSfm(straight_drive(frames=FRAMES))
     monkeypatch.setattr(labeling, "reconstruct", sfm)
