@@ -463,11 +463,6 @@ def remap_variants(config: SfmConfig) -> list[tuple[str, SfmConfig]]:
     return variants[: config.remap_attempts]
 
 
-def _most_kept(mappings: list[Mapping], kept_by: Callable[[Mapping], int]) -> int:
-    """Index of the mapping with the highest `kept_by`, the first of equals."""
-    return max(range(len(mappings)), key=lambda index: kept_by(mappings[index]))
-
-
 def remap_while_bent(
     first: Mapping,
     map_again: Callable[[int, SfmConfig], Mapping],
@@ -489,14 +484,15 @@ def remap_while_bent(
     variants = remap_variants(config)
     if bent(first) < config.remap_when_implausible * max(frames, 1) or not variants:
         return first, None
-    tried = [first]
+    tried, kept = [first], 0
     for index, (name, variant) in enumerate(variants):
-        best = tried[_most_kept(tried, kept_by)]
-        logger.warning("%s: %d of %d frames implausible; mapping again (%s)", what, bent(best), frames, name)
+        logger.warning(
+            "%s: %d of %d frames implausible; mapping again (%s)", what, bent(tried[kept]), frames, name
+        )
         tried.append(map_again(index + 1, variant))
-        if bent(tried[_most_kept(tried, kept_by)]) == 0:
+        kept = max(range(len(tried)), key=lambda position: kept_by(tried[position]))
+        if bent(tried[kept]) == 0:
             break
-    kept = _most_kept(tried, kept_by)
     names = ["first mapping"] + [name for name, _ in variants]
     summary = "; ".join(
         f"{names[index]}: {kept_by(mapping)} ok, {bent(mapping)} implausible"

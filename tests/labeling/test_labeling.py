@@ -104,40 +104,41 @@ def test_the_mapping_with_most_ok_labels_is_kept(frame_paths, tmp_path, straight
     assert result.labels[0].reason.startswith("implausible path: it leaves 40 deg off the camera's axis")
 
 
-def test_a_remap_that_registers_nothing_does_not_end_the_remaps(
-    frame_paths, tmp_path, straight_drive, monkeypatch
-):
-    """The other initial pair registering nothing (KITTI-03 0-299's forward motion: 0 of 151
-    keyframes) leaves no frame bent and none ok: it fixes nothing, so the seeds are tried."""
-    sfm = StandInSfm(straight_drive(frames=FRAMES, yaw_deg=40.0), None, straight_drive(frames=FRAMES))
-    monkeypatch.setattr(labeling, "reconstruct", sfm)
-    result = label(frame_paths, tmp_path)
-    assert [call[0].random_seed for call in sfm.calls] == [0, 0, 1]
-    assert result.sfm.notes[-1] == (
-        "mapped again (first mapping: 0 ok, 35 implausible; default initial pair: 0 ok, 0 implausible; "
-        "seed 1: 35 ok, 0 implausible): kept the seed 1"
-    )
-    assert {label.status for label in result.labels[:9]} == {"ok"}
-
-
-def test_a_clean_remap_that_labels_fewer_frames_does_not_end_the_remaps(
-    frame_paths, tmp_path, straight_drive, monkeypatch
-):
-    """A remap with no frame bent but fewer ok than the bent first would not be kept, so it fixes
-    nothing: mapping again goes on until the mapping it would keep is not bent."""
+def partly_bent(straight_drive):
+    """A straight drive with its first 5 of 60 cameras turned 40 deg off their path."""
     clean = straight_drive(frames=FRAMES)
     turned = straight_drive(frames=FRAMES, yaw_deg=40.0)
     rotations, translations = clean.rotations.copy(), clean.translations.copy()
     rotations[:5], translations[:5] = turned.rotations[:5], turned.translations[:5]
-    partly_bent = replace(clean, rotations=rotations, translations=translations)
-    sfm = StandInSfm(partly_bent, straight_drive(frames=30), clean)
+    return replace(clean, rotations=rotations, translations=translations)
+
+
+@pytest.mark.parametrize(
+    ("first", "other_pair", "tried"),
+    [
+        # KITTI-03 0-299's forward motion: the default pair registered 0 of 151 keyframes.
+        (
+            lambda drive: drive(frames=FRAMES, yaw_deg=40.0),
+            lambda drive: None,
+            "0 ok, 35 implausible; default initial pair: 0 ok",
+        ),
+        (partly_bent, lambda drive: drive(frames=30), "30 ok, 5 implausible; default initial pair: 5 ok"),
+    ],
+    ids=["registers-nothing", "clean-but-fewer-ok"],
+)
+def test_a_remap_that_fixes_nothing_does_not_end_the_remaps(
+    frame_paths, tmp_path, straight_drive, monkeypatch, first, other_pair, tried
+):
+    """A remap that would not be kept over the bent first (nothing registered, or no frame bent
+    but fewer ok) fixes nothing: mapping again goes on until the mapping it would keep is not bent."""
+    sfm = StandInSfm(first(straight_drive), other_pair(straight_drive), straight_drive(frames=FRAMES))
     monkeypatch.setattr(labeling, "reconstruct", sfm)
     result = label(frame_paths, tmp_path)
     assert [call[0].random_seed for call in sfm.calls] == [0, 0, 1]
     assert result.sfm.notes[-1] == (
-        "mapped again (first mapping: 30 ok, 5 implausible; default initial pair: 5 ok, 0 implausible; "
-        "seed 1: 35 ok, 0 implausible): kept the seed 1"
+        f"mapped again (first mapping: {tried}, 0 implausible; seed 1: 35 ok, 0 implausible): kept the seed 1"
     )
+    assert {label.status for label in result.labels[:9]} == {"ok"}
 
 
 def test_a_plausible_mapping_is_mapped_once(frame_paths, tmp_path, straight_drive, monkeypatch):
