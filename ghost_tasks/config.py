@@ -124,10 +124,12 @@ class SfmConfig:
     relaxed_init_first: bool = True
     # A mapping that registers under `sfm.strategy.RETRY_BELOW` of its frames is tried another
     # way: the other initial pair, then every frame, then (`auto`) the other camera models from
-    # scratch. The remap from the other initial pair turns this off: on forward motion COLMAP's
-    # default pair registered 0 of KITTI-03 0-299's 151 keyframes, and its fallback, the relaxed
-    # pair, mapped the first mapping again (labels equal to it, 59 s against 28-29 s a seed
-    # remap; docs/labeling.md, "Correct before discarding").
+    # scratch. The remap from the other initial pair turns this off, and COLMAP's own retry with
+    # it (`sfm.colmap.map_without_relaxing`): on forward motion COLMAP's default pair registered
+    # 0 of KITTI-03 0-299's 151 keyframes, and its fallback, the relaxed pair, mapped the first
+    # mapping again (labels equal to it, 59 s against 28-29 s a seed remap); on the Udacity clip
+    # it grew a model of 2 frames and COLMAP's relaxed thresholds then mapped the first mapping
+    # again (docs/labeling.md, "Correct before discarding").
     retry_failed_mapping: bool = True
     # When this share of a unit's frames is nulled by a window rule (QcConfig: the mapping is bent),
     # the unit is mapped again from the same features: the other initial pair first, then

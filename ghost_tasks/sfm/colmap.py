@@ -246,9 +246,12 @@ def map_frames(
 
         # The initial pair registers two frames before the first next-image call.
         with Watcher(progress, Stage.MAP, len(mapped), lambda: registered[0] + 2 if registered[0] else 0):
-            reconstructions = pycolmap.incremental_mapping(
-                database, image_dir, out_dir, options, next_image_callback=next_image
-            )
+            if config.retry_failed_mapping:
+                reconstructions = pycolmap.incremental_mapping(
+                    database, image_dir, out_dir, options, next_image_callback=next_image
+                )
+            else:
+                reconstructions = map_without_relaxing(database, options, next_image)
     quiet_colmap()
     reconstructions = {
         key: rec for key, rec in reconstructions.items() if rec.num_reg_images() >= config.min_model_frames
@@ -262,6 +265,25 @@ def map_frames(
         (),
         config.map_every if thinned else 1,
     )
+
+
+def map_without_relaxing(database: Path, options, next_image: Callable[[], None]) -> dict:
+    """COLMAP's incremental mapping from `options`' initial-pair thresholds alone.
+
+    `pycolmap.incremental_mapping` maps again with the thresholds relaxed (the inliers, then the
+    angle, halved, twice) while frames are left unregistered; from COLMAP's defaults that reaches
+    the relaxed pair's and maps the first mapping again: on the Udacity clip COLMAP's default pair
+    grew a model of 2 frames and the relaxation then rebuilt the first mapping, point for point
+    (2787 points, focal 448.0 px; docs/labeling.md, "Correct before discarding")."""
+    import pycolmap
+
+    manager = pycolmap.ReconstructionManager()
+    with open_database(database) as db:
+        pipeline = pycolmap.IncrementalPipeline(options, db, manager)
+    pipeline.add_callback(pycolmap.IncrementalPipelineCallback.NEXT_IMAGE_REG_CALLBACK, next_image)
+    mapper = pycolmap.IncrementalMapper(pipeline.database_cache)
+    pipeline.reconstruct(mapper, options.get_mapper(), False)
+    return {index: manager.get(index) for index in range(manager.size())}
 
 
 def register_between(database: Path, attempt: Attempt, config: SfmConfig) -> tuple[Attempt, str | None]:

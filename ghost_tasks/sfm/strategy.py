@@ -451,8 +451,9 @@ def with_video_camera(config: SfmConfig, model_name: str, params) -> SfmConfig:
 def remap_variants(config: SfmConfig) -> list[tuple[str, SfmConfig]]:
     """Mappings to try on a bent unit, in order: the other initial pair, then other seeds.
 
-    The other initial pair is tried alone: where it fails, its fallbacks start from the first
-    mapping's pair and map the first mapping again (`SfmConfig.retry_failed_mapping`)."""
+    The other initial pair is tried alone, without ghost's fallbacks or COLMAP's relaxed retry:
+    where it fails, they reach the first mapping's pair and map the first mapping again
+    (`SfmConfig.retry_failed_mapping`)."""
     other = "default" if config.relaxed_init_first else "relaxed"
     other_pair = replace(config, relaxed_init_first=not config.relaxed_init_first, retry_failed_mapping=False)
     variants = [(f"{other} initial pair", other_pair)]

@@ -79,7 +79,8 @@ def test_forward_motion_excerpt_reconstructs(tmp_path, relaxed_first, thinned):
 def test_the_remap_from_the_other_initial_pair_maps_with_that_pair_alone(tmp_path, monkeypatch):
     """On forward motion COLMAP's default initial pair registers almost nothing (KITTI-03 0-299:
     0 of 151 keyframes); the remap from it then stops there, for each fallback (the relaxed pair,
-    every frame, the fisheye model from scratch) would map the first mapping again."""
+    every frame, the fisheye model from scratch, COLMAP's own relaxed retry) would map the first
+    mapping again."""
     names = sorted(path.name for path in (FORWARD / "image_l").glob("*.png"))
     config = SfmConfig(num_threads=2, map_every_from=0)  # `auto` and thinned: every fallback applies
     first = reconstruct(FORWARD / "image_l", names, tmp_path / "first", config)
@@ -99,6 +100,17 @@ def test_the_remap_from_the_other_initial_pair_maps_with_that_pair_alone(tmp_pat
     [(relaxed, map_every, registered)] = mappings  # one mapping: no fallback ran
     assert not relaxed and map_every == 2 and registered < 0.5 * len(names[::2])
     assert not remap.models
+    # Nor COLMAP's own fallback: from an initial-pair angle that no pair here reaches,
+    # `pycolmap.incremental_mapping` halves it until one does and maps; the remap does not.
+    steep = replace(other_pair, relaxed_init_min_tri_angle=16.0)
+    registered = {}
+    for retry in (True, False):
+        out_dir = tmp_path / f"steep_{retry}"
+        out_dir.mkdir()
+        config = replace(steep, retry_failed_mapping=retry)
+        attempt = map_frames(first.database, FORWARD / "image_l", out_dir, config, relaxed=True, fixed=False)
+        registered[retry] = attempt.registered
+    assert registered[True] >= 0.9 * len(names[::2]) and registered[False] == 0
 
 
 def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, monkeypatch):
