@@ -107,8 +107,8 @@ def test_the_remap_from_the_other_initial_pair_maps_with_that_pair_alone(tmp_pat
     for retry in (True, False):
         out_dir = tmp_path / f"steep_{retry}"
         out_dir.mkdir()
-        config = replace(steep, retry_failed_mapping=retry)
-        attempt = map_frames(first.database, FORWARD / "image_l", out_dir, config, relaxed=True, fixed=False)
+        retried = replace(steep, retry_failed_mapping=retry)
+        attempt = map_frames(first.database, FORWARD / "image_l", out_dir, retried, relaxed=True, fixed=False)
         registered[retry] = attempt.registered
     assert registered[True] >= 0.9 * len(names[::2]) and registered[False] == 0
 
