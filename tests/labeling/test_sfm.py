@@ -102,15 +102,21 @@ def test_the_remap_from_the_other_initial_pair_maps_with_that_pair_alone(tmp_pat
     assert not remap.models
     # Nor COLMAP's own fallback: from an initial-pair angle that no pair here reaches,
     # `pycolmap.incremental_mapping` halves it until one does and maps; the remap does not.
-    steep = replace(other_pair, relaxed_init_min_tri_angle=16.0)
+    # From the relaxed pair's own angle, which a pair reaches, both map alike.
+    reachable, steep = other_pair.relaxed_init_min_tri_angle, 16.0
     registered = {}
-    for retry in (True, False):
-        out_dir = tmp_path / f"steep_{retry}"
-        out_dir.mkdir()
-        retried = replace(steep, retry_failed_mapping=retry)
-        attempt = map_frames(first.database, FORWARD / "image_l", out_dir, retried, relaxed=True, fixed=False)
-        registered[retry] = attempt.registered
-    assert registered[True] >= 0.9 * len(names[::2]) and registered[False] == 0
+    for angle in (reachable, steep):
+        for retry in (True, False):
+            out_dir = tmp_path / f"angle_{angle}_{retry}"
+            out_dir.mkdir()
+            variant = replace(other_pair, relaxed_init_min_tri_angle=angle, retry_failed_mapping=retry)
+            attempt = map_frames(
+                first.database, FORWARD / "image_l", out_dir, variant, relaxed=True, fixed=False
+            )
+            registered[angle, retry] = attempt.registered
+    keyframes = len(names[::2])
+    assert registered[reachable, True] == registered[reachable, False] >= 0.9 * keyframes, registered
+    assert registered[steep, True] >= 0.9 * keyframes and registered[steep, False] == 0, registered
 
 
 def test_thinned_mapping_keeps_the_road_points_of_the_camera_height(tmp_path, monkeypatch):
